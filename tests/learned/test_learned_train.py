@@ -117,6 +117,17 @@ def test_train_main_writes_curves_checkpoint_and_card(tmp_path):
     assert model.cfg == preset_config("tiny")
 
 
+def test_train_main_validates_every_n_steps_within_an_epoch(tmp_path):
+    res = train_main("vinet", preset="tiny", out=tmp_path, epochs=1, minutes=None, n_train=2,
+                     n_val=1, train_duration_s=2.5, val_duration_s=2.0, batch_size=2, window=6,
+                     threads=1, val_every_steps=2)
+    steps = [int(r["step"]) for r in csv.DictReader(open(res.curves))]
+    assert res.steps > 4
+    assert steps == [0, *range(2, res.steps, 2), res.steps]
+    with pytest.raises(ConfigError, match="val_every_steps"):
+        TrainOptions(val_every_steps=0)
+
+
 def test_train_main_augmented_name_and_options(tmp_path):
     res = train_main("vinet", preset="tiny", out=tmp_path, augment="rot=0:20deg,dt=0:20ms",
                      epochs=1, minutes=None, n_train=1, n_val=1, train_duration_s=2.0,

@@ -12,10 +12,11 @@ resets the state of lanes that start a new sequence pass, runs the model from th
 weights (``f2f``, ``se3`` = full SE(3) pose, or ``joint`` = Algorithm 1). Training stops after
 ``epochs`` epochs or ``minutes`` of wall time of the training loop (data loading and frame
 rendering come before it and are not counted), whichever comes first; the λ2/λ1 schedule
-follows the progress through that budget. After every epoch the model is validated (ATE
-without alignment, started from the ground-truth first pose) on the validation sequences; the
-best one is written as ``OUT/NAME.pt`` + ``OUT/NAME.json`` and the latest as
-``OUT/NAME-last.pt``; the curves go to ``OUT/NAME-curves.csv``.
+follows the progress through that budget. After every epoch (and every ``val_every_steps``
+steps, when set) the model is validated (ATE without alignment, started from the ground-truth
+first pose) on the validation sequences; the best one is written as ``OUT/NAME.pt`` +
+``OUT/NAME.json`` and the latest as ``OUT/NAME-last.pt``; the curves go to
+``OUT/NAME-curves.csv``.
 """
 
 from __future__ import annotations
@@ -78,6 +79,8 @@ class TrainOptions:
         init_encoder: encoder weights to start from (a flow-pretraining checkpoint or a
             FlowNetS checkpoint), or ``None``.
         val_chunk: pairs per forward call in validation.
+        val_every_steps: also validate (and checkpoint) every this many steps within an epoch
+            (``None``: at the end of each epoch only).
     """
 
     loss: str = "joint"
@@ -101,6 +104,7 @@ class TrainOptions:
     threads: int = 2
     init_encoder: str | None = None
     val_chunk: int = 64
+    val_every_steps: int | None = None
 
     def __post_init__(self) -> None:
         checks = ((self.loss, LOSS_MODES, "loss"), (self.joint_mode, JOINT_MODES, "joint_mode"),
@@ -113,6 +117,8 @@ class TrainOptions:
             raise ConfigError("give epochs or minutes (or both) as the training budget")
         if self.epochs is not None and self.epochs < 1:
             raise ConfigError(f"epochs must be >= 1, got {self.epochs}")
+        if self.val_every_steps is not None and self.val_every_steps < 1:
+            raise ConfigError(f"val_every_steps must be >= 1, got {self.val_every_steps}")
         if self.minutes is not None and not self.minutes > 0:
             raise ConfigError(f"minutes must be > 0, got {self.minutes}")
 
@@ -268,10 +274,33 @@ def train_model(model, spec: DataSpec, opts: TrainOptions, out: Path | str, name
                       "val_ate_m": v0["ate_m"], "val_rot_deg": v0["rot_deg"]})
         log.info("epoch 0: validation ATE %.3f m", v0["ate_m"])
         done = False
+        sums, n = np.zeros(2), 0
+
+        def evaluate_and_save() -> None:
+            nonlocal best, sums, n
+            elapsed = time.perf_counter() - start
+            v = validate()
+            prog = _progress(step, elapsed, total_steps, opts.minutes)
+            lam1, lam2 = updater.rates(prog)
+            row = {"epoch": epoch, "step": step, "windows": step * opts.batch_size,
+                   "elapsed_s": round(elapsed, 2), "progress": round(prog, 4),
+                   "lr_pose": lam1, "lr_f2f": lam2, "train_f2f": sums[0] / n,
+                   "train_pose": sums[1] / n, "val_ate_m": v["ate_m"], "val_rot_deg": v["rot_deg"]}
+            write_row(f, row)
+            log.info("epoch %d step %d: f2f %.4f pose %.4f val ATE %.3f m (%.0f s)", epoch, step,
+                     row["train_f2f"], row["train_pose"], v["ate_m"], elapsed)
+            card = {**card_base, "validation": v,
+                    "progress": {"epoch": epoch, "step": step, "elapsed_s": elapsed},
+                    "curves": curves.name}
+            save_checkpoint(model, last_path, card)
+            if v["ate_m"] < best or not best_path.exists():
+                best = min(best, v["ate_m"])
+                save_checkpoint(model, best_path, card)
+            sums, n = np.zeros(2), 0
+
         while not done:
             model.train()
-            sums = np.zeros(2)
-            n = 0
+            ran = 0
             for _ in range(steps_per_epoch):
                 progress = _progress(step, time.perf_counter() - start, total_steps, opts.minutes)
                 if progress >= 1.0:
@@ -282,28 +311,16 @@ def train_model(model, spec: DataSpec, opts: TrainOptions, out: Path | str, name
                                              opts.origin, progress)
                 sums += (lf, lp)
                 n += 1
+                ran += 1
                 step += 1
-            if n == 0:
+                if opts.val_every_steps and step % opts.val_every_steps == 0 \
+                        and ran < steps_per_epoch:
+                    evaluate_and_save()
+                    model.train()
+            if ran == 0:
                 break
             epoch += 1
-            elapsed = time.perf_counter() - start
-            v = validate()
-            lam1, lam2 = updater.rates(_progress(step, elapsed, total_steps, opts.minutes))
-            row = {"epoch": epoch, "step": step, "windows": step * opts.batch_size,
-                   "elapsed_s": round(elapsed, 2),
-                   "progress": round(_progress(step, elapsed, total_steps, opts.minutes), 4),
-                   "lr_pose": lam1, "lr_f2f": lam2, "train_f2f": sums[0] / n,
-                   "train_pose": sums[1] / n, "val_ate_m": v["ate_m"], "val_rot_deg": v["rot_deg"]}
-            write_row(f, row)
-            log.info("epoch %d: f2f %.4f pose %.4f val ATE %.3f m (%.0f s)", epoch,
-                     row["train_f2f"], row["train_pose"], v["ate_m"], elapsed)
-            card = {**card_base, "validation": v,
-                    "progress": {"epoch": epoch, "step": step, "elapsed_s": elapsed},
-                    "curves": curves.name}
-            save_checkpoint(model, last_path, card)
-            if v["ate_m"] < best or not best_path.exists():
-                best = min(best, v["ate_m"])
-                save_checkpoint(model, best_path, card)
+            evaluate_and_save()
             if opts.epochs is not None and epoch >= opts.epochs:
                 done = True
     return TrainResult(best_path, last_path, curves, best, epoch, step,
