@@ -6,7 +6,7 @@ elsewhere and has nothing to run) on the default synthetic test sequences, with 
 - calibration sweep: camera-IMU rotation error 0, 5, 10, 15°;
 - sync sweep: camera time offset 0, 5, 10, 20, 50, 100 ms, and ``unsync``;
 - unperturbed runs on the ``kitti-like`` test sequences, for the KITTI segment-error figure
-  (``--no-kitti`` skips them).
+  (one seed by default, ``--kitti-seeds``; ``--no-kitti`` skips them).
 
 The 0° and 0 ms cells are the same unperturbed jobs (``none``), run once and shared by both
 tables. Everything goes through ``vio_bench.runner.run_sweep`` into one results store, so an
@@ -19,7 +19,10 @@ Usage::
 
     python benchmarks/reference_run.py [--results vio-bench-results/reference]
         [--out reports] [--seeds 3] [--jobs N] [--estimators a,b] [--timeout 3600]
-        [--training-logs DIR] [--no-kitti] [--check]
+        [--training-logs DIR] [--kitti-seeds 1] [--no-kitti] [--check]
+
+The training-curve figure reads ``benchmarks/training-curves/`` (the shipped VINet run and
+its ``--loss f2f|se3`` counterparts) unless ``--training-logs`` names another folder.
 """
 
 from __future__ import annotations
@@ -41,6 +44,7 @@ ROT_DEG = (5, 10, 15)
 DT_MS = (5, 10, 20, 50, 100)
 KITTI_DATASET = "synthetic:kitti-like"
 EXCLUDED = ("external",)
+TRAINING_CURVES = Path(__file__).resolve().parent / "training-curves"
 
 
 @dataclass(frozen=True)
@@ -122,6 +126,7 @@ def reference_run(
     dt_ms: Sequence[float] = DT_MS,
     unsync: bool = True,
     kitti_dataset: str | None = KITTI_DATASET,
+    kitti_seeds: int = 1,
     jobs: int | None = None,
     timeout_s: float = DEFAULT_TIMEOUT_S,
     training_logs: str | Path | None = None,
@@ -140,6 +145,7 @@ def reference_run(
         seeds: seeds per job (>= 3 for the reference numbers).
         rot_deg, dt_ms, unsync: the non-zero sizes of the two sweeps (0 is ``none``).
         kitti_dataset: dataset of the unperturbed KITTI-like runs (``None``: none).
+        kitti_seeds: seeds of those runs (they feed a figure, not a table).
         jobs, timeout_s: as :func:`vio_bench.runner.run_sweep`.
         training_logs: CSV training logs for the training-curve figure.
         estimator_registry, dataset_registry: registries instead of the installed plugins.
@@ -163,7 +169,8 @@ def reference_run(
                           perturb=perturb, sweeps=sweeps, **common)
             ids += s.job_ids
         if kitti_dataset:
-            ids += run_sweep(dataset=kitti_dataset, estimators=[name], **common).job_ids
+            ids += run_sweep(dataset=kitti_dataset, estimators=[name],
+                             **{**common, "seeds": kitti_seeds}).job_ids
         walls[name] = time.perf_counter() - t0
         job_ids[name] = ids
         log.info("%s: %d jobs in %.1f s", name, len(ids), walls[name])
@@ -192,6 +199,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--jobs", type=int, default=None)
     ap.add_argument("--timeout", type=float, default=DEFAULT_TIMEOUT_S)
     ap.add_argument("--training-logs", default=None)
+    ap.add_argument("--kitti-seeds", type=int, default=1)
     ap.add_argument("--no-kitti", action="store_true")
     ap.add_argument("--check", action="store_true", help="check the page in headless Chromium")
     args = ap.parse_args(argv)
@@ -199,8 +207,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     run = reference_run(
         args.results, args.out, dataset=args.dataset,
         estimators=[e for e in args.estimators.split(",") if e] or None, seeds=args.seeds,
-        jobs=args.jobs, timeout_s=args.timeout, training_logs=args.training_logs,
-        kitti_dataset=None if args.no_kitti else KITTI_DATASET)
+        jobs=args.jobs, timeout_s=args.timeout,
+        training_logs=args.training_logs or (TRAINING_CURVES if TRAINING_CURVES.is_dir() else None),
+        kitti_dataset=None if args.no_kitti else KITTI_DATASET, kitti_seeds=args.kitti_seeds)
     print(run.markdown())
     print(f"report: {run.index_html}")
     if args.check:
