@@ -142,3 +142,22 @@ def test_missing_store_and_missing_training_logs(tiny_results, tmp_path):
     assert "no training logs given" in text
     assert "no training logs given" in (tmp_path / "out" / "README.md").read_text()
     assert not (tmp_path / "out" / "figures" / "training_curves.png").exists()
+
+
+def test_one_table_per_swept_dataset(tmp_path):
+    from vio_bench.runner.grid import JobSpec
+    from vio_bench.runner.store import ResultRow
+
+    store = ResultsStore(tmp_path / "res")
+    for ds, ate in (("synthetic:euroc-like", 0.1), ("synthetic:kitti-like", 5.0)):
+        for pert, k in (("none", 1.0), ("rot=10deg", 2.0)):
+            store.record(ResultRow(JobSpec(ds, "test-0", "est", {}, pert, 0), "done",
+                                   metrics={"ate_posyaw": ate * k}))
+    report(tmp_path / "res", tmp_path / "out")
+    tables = tmp_path / "out" / "tables"
+    euroc = (tables / "calibration-synthetic-euroc-like.md").read_text()
+    kitti = (tables / "calibration-synthetic-kitti-like.md").read_text()
+    assert "0.10" in euroc and "0.20" in euroc and "5.00" not in euroc
+    assert "5.00" in kitti and "10.00" in kitti and "0.10" not in kitti
+    readme = (tmp_path / "out" / "README.md").read_text()
+    assert "Calibration robustness (Table 1 layout) — synthetic:kitti-like" in readme

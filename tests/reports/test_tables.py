@@ -77,6 +77,23 @@ def test_other_metric_and_dataset_filter(store, tmp_path):
         build_table(tmp_path / "empty", "calibration")
 
 
+def test_unperturbed_runs_of_another_dataset_stay_out_of_the_zero_column(store):
+    _add(store, "good", "none", 0, 25.0, dataset="synthetic:kitti-like")  # figure-only runs
+    t = build_table(store.path, "calibration")
+    assert t.datasets == ("synthetic",)
+    assert t.cell("good", "rot=0").mean == pytest.approx(0.12)
+    kitti = build_table(store.path, "calibration", dataset="synthetic:kitti-like")
+    assert kitti.cell("good", "rot=0").text() == "25.00" and not kitti.has_perturbed_runs
+
+
+def test_two_swept_datasets_are_not_pooled(store):
+    _add(store, "good", "rot=5deg", 0, 3.0, dataset="synthetic:kitti-like")
+    with pytest.raises(ConfigError, match="pool rows of 2 datasets.*--dataset"):
+        build_table(store.path, "calibration")
+    t = build_table(store.path, "calibration", dataset="synthetic:kitti-like")
+    assert t.cell("good", "rot=5").text() == "3.00"
+
+
 def test_render_all_formats(store):
     t = build_table(store.path, "calibration")
     md = render(t, "md")

@@ -34,7 +34,14 @@ from typing import Any
 from vio_bench.core.errors import ConfigError, VioBenchError
 from vio_bench.reports import figures as figs
 from vio_bench.reports.summary import render_summary, summarise
-from vio_bench.reports.tables import KINDS, PERTURBATION_NAMES, Table, build_table, render
+from vio_bench.reports.tables import (
+    KINDS,
+    PERTURBATION_NAMES,
+    Table,
+    build_table,
+    render,
+    table_datasets,
+)
 
 log = logging.getLogger(__name__)
 
@@ -57,6 +64,14 @@ class TableItem:
     summary_html: str = ""
     summary_md: str = ""
     missing: str = ""
+    dataset: str = ""
+    stem: str = ""
+
+    @property
+    def key(self) -> str:
+        """File stem and page anchor: the kind, suffixed by the dataset when a store has
+        sweeps of one kind on several datasets."""
+        return self.stem or self.kind
 
 
 @dataclass(frozen=True)
@@ -103,7 +118,7 @@ def report(
     (out / TABLES_DIR).mkdir(parents=True, exist_ok=True)
     (out / FIGURES_DIR).mkdir(parents=True, exist_ok=True)
     rows = store.rows()
-    tables = [_table_item(store.path, kind, metric, out) for kind in KINDS]
+    tables = [item for kind in KINDS for item in _table_items(store.path, kind, metric, out)]
     figures = _figures(store, out, tables, training_logs, metric, datasets, svg)
     runs = store.runs()
     cells = _provenance(out, tables, rows, runs, metric)
@@ -116,36 +131,49 @@ def report(
 
 
 # tables -----------------------------------------------------------------------------------
-def _table_item(store_path: Path, kind: str, metric: str, out: Path) -> TableItem:
-    title = TABLE_NAMES[kind]
-    try:
-        t = build_table(store_path, kind, metric, standard_columns=True)
-    except ConfigError as exc:
-        return TableItem(kind, title, missing=str(exc))
-    if not t.has_perturbed_runs:
-        return TableItem(kind, title, missing=(
+def _table_items(store_path: Path, kind: str, metric: str, out: Path) -> list[TableItem]:
+    """The ``kind`` table of every dataset of the store that has a sweep of that kind (one
+    table per dataset; a dataset with only unperturbed runs measures no robustness)."""
+    perturbed, _ = table_datasets(store_path, kind)
+    if not perturbed:
+        return [TableItem(kind, TABLE_NAMES[kind], missing=(
             f"the store has only unperturbed runs for this table; no "
-            f"{PERTURBATION_NAMES[kind]} was swept"))
+            f"{PERTURBATION_NAMES[kind]} was swept"))]
+    several = len(perturbed) > 1
+    return [_table_item(store_path, kind, metric, out, ds, suffixed=several) for ds in perturbed]
+
+
+def _slug(text: str) -> str:
+    return "".join(c if c.isalnum() or c in "-_" else "-" for c in text).strip("-")
+
+
+def _table_item(store_path: Path, kind: str, metric: str, out: Path, dataset: str,
+                suffixed: bool = False) -> TableItem:
+    title = TABLE_NAMES[kind] + (f" — {dataset}" if suffixed else "")
+    stem = f"{kind}-{_slug(dataset)}" if suffixed else kind
+    try:
+        t = build_table(store_path, kind, metric, dataset, standard_columns=True)
+    except ConfigError as exc:
+        return TableItem(kind, title, missing=str(exc), dataset=dataset, stem=stem)
     files = {}
     for fmt, ext in (("md", "md"), ("tex", "tex"), ("html", "html"), ("csv-num", "csv")):
-        rel = f"{TABLES_DIR}/{kind}.{ext}"
+        rel = f"{TABLES_DIR}/{stem}.{ext}"
         (out / rel).write_text(render(t, fmt, counts=True), encoding="utf-8")
         files[fmt] = rel
     summary = summarise(t)
     for fmt in ("md", "tex", "csv"):
-        rel = f"{TABLES_DIR}/{kind}_robustness.{fmt}"
+        rel = f"{TABLES_DIR}/{stem}_robustness.{fmt}"
         (out / rel).write_text(render_summary(summary, fmt), encoding="utf-8")
         files[f"summary-{fmt}"] = rel
     return TableItem(kind, title, t, files, render(t, "html", counts=True),
                      render(t, "md", counts=True), render_summary(summary, "html"),
-                     render_summary(summary, "md"))
+                     render_summary(summary, "md"), dataset=dataset, stem=stem)
 
 
 # figures ----------------------------------------------------------------------------------
 def _figures(store: Any, out: Path, tables: list[TableItem], training_logs: Any, metric: str,
              datasets: Any, svg: bool) -> list[FigureItem]:
     gt = figs.GroundTruthLoader(datasets)
-    by_kind = {t.kind: t for t in tables}
     items = []
 
     def add(key: str, title: str, caption: str, draw: Any) -> None:
@@ -166,15 +194,14 @@ def _figures(store: Any, out: Path, tables: list[TableItem], training_logs: Any,
         "Top view (x–y) of the ground truth and of every estimator at each camera–IMU "
         "rotation error; first seed; estimates posyaw-aligned as for ate_posyaw.",
         lambda p: figs.trajectory_overlays(store, p, groundtruth=gt, svg=svg))
-    for kind in KINDS:
-        item = by_kind[kind]
-
+    for item in tables:
         def draw(p: Path, item: TableItem = item) -> Path:
             if item.table is None:
                 raise figs.MissingData(item.missing)
             return figs.error_vs_perturbation(store, p, table=item.table, svg=svg)
 
-        add(f"{metric}_vs_{kind}", f"{metric} vs. {PERTURBATION_NAMES[kind]}",
+        where = f" — {item.dataset}" if item.stem and item.stem != item.kind else ""
+        add(f"{metric}_vs_{item.key}", f"{metric} vs. {PERTURBATION_NAMES[item.kind]}{where}",
             "Mean ± std over seeds and sequences, one line per estimator; × marks a size "
             "where the estimator FAILS (more than half of its runs failed).", draw)
     add("kitti_segments", "KITTI-style segment errors (Fig. 6)",
@@ -216,14 +243,14 @@ def _provenance(out: Path, tables: list[TableItem], rows: list[dict[str, Any]],
                 cell = t.cell(est, col.key)
                 if not cell.n_runs:
                     continue
-                cells.append({"table": t.kind, "estimator": est, "column": col.label(),
+                cells.append({"table": item.key, "estimator": est, "column": col.label(),
                               "n": cell.n_runs, "n_failed": cell.n_failed,
                               "text": cell.text(counts=True), "job_ids": list(cell.job_ids),
                               "run_ids": list(cell.run_ids)})
                 for jid in cell.job_ids:
                     r = by_id[jid]
                     value = (r.get("metrics") or {}).get(metric)
-                    lines.append([t.kind, est, col.label(), jid, r.get("run_id") or "",
+                    lines.append([item.key, est, col.label(), jid, r.get("run_id") or "",
                                   r["status"], r["dataset"], r["sequence"], r["seed"],
                                   r["perturbation"], metric, "" if value is None else value,
                                   r.get("reason") or "", r.get("trajectory_path") or ""])
@@ -282,7 +309,7 @@ def _trace_grid(tables: list[TableItem]) -> list[list[str]]:
             for col in t.columns:
                 cell = t.cell(est, col.key)
                 if cell.n_runs:
-                    grid.append([t.kind, est, col.label(), cell.text(counts=True),
+                    grid.append([item.key, est, col.label(), cell.text(counts=True),
                                  " ".join(j[:12] for j in cell.job_ids)])
     return grid
 
@@ -346,7 +373,7 @@ def _html_page(ctx: dict[str, Any], tables: list[TableItem], figures: list[Figur
             "area under the mean error over the measured sizes divided by the unperturbed "
             "error and the range (1 = no degradation).</p>"]
     for t in tables:
-        body.append(f'<section id="table-{t.kind}"><h3>{e(t.title)}</h3>')
+        body.append(f'<section id="table-{t.key}"><h3>{e(t.title)}</h3>')
         if t.table is None:
             body.append(f'<div class="placeholder"><strong>Not available:</strong> '
                         f'{e(t.missing)}</div></section>')

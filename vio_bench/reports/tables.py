@@ -258,6 +258,24 @@ def column_of(kind: str, perturbation: str) -> Column | None:
     raise ConfigError(f"unknown table '{kind}'; expected one of: {', '.join(KINDS)}")
 
 
+def table_datasets(store_path: str | Path, kind: str) -> tuple[list[str], list[str]]:
+    """``(datasets with a perturbed run of this table's kind, datasets with only unperturbed
+    rows for it)`` in the store, each sorted: a table pools rows of one dataset only.
+    """
+    from vio_bench.runner.store import DONE, FAILED, ResultsStore
+
+    if kind not in KINDS:
+        raise ConfigError(f"unknown table '{kind}'; expected one of: {', '.join(KINDS)}")
+    perturbed, plain = set(), set()
+    for r in ResultsStore(store_path, create=False).rows():
+        if r["status"] not in (DONE, FAILED):
+            continue
+        col = column_of(kind, r["perturbation"])
+        if col is not None:
+            (plain if col.value == 0.0 else perturbed).add(r["dataset"])
+    return sorted(perturbed), sorted(plain - perturbed)
+
+
 def build_table(
     store_path: str | Path,
     kind: str,
@@ -272,7 +290,10 @@ def build_table(
         store_path: results folder or SQLite file.
         kind: ``"calibration"``, ``"sync"`` or ``"translation"``.
         metric: metric key of ``metrics.evaluate``.
-        dataset: only rows of this dataset spec (default: all).
+        dataset: only rows of this dataset spec. Default: the one dataset of the store with a
+            run of this table's perturbation kind (or with rows for it at all); with several
+            such datasets, one must be chosen, since pooling, e.g., the ``kitti-like``
+            unperturbed runs into the ``euroc-like`` 0° column would mix two populations.
         standard_columns: also show the columns of :data:`STANDARD_COLUMNS` that were not
             run (their cells read ``—``), so the table has the paper's layout.
 
@@ -285,6 +306,14 @@ def build_table(
     if kind not in KINDS:
         raise ConfigError(f"unknown table '{kind}'; expected one of: {', '.join(KINDS)}")
     store = ResultsStore(store_path, create=False)
+    if dataset is None:
+        perturbed, plain = table_datasets(store.path, kind)
+        candidates = perturbed or plain
+        if len(candidates) > 1:
+            raise ConfigError(
+                f"{store.path}: the {kind} table would pool rows of {len(candidates)} datasets "
+                f"({', '.join(candidates)}); choose one (CLI: --dataset)")
+        dataset = candidates[0] if candidates else None
     rows = [r for r in store.rows(dataset=dataset) if r["status"] in (DONE, FAILED)]
     groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
     columns: dict[str, Column] = {}
