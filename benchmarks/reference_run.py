@@ -189,6 +189,16 @@ def reference_run(
     return ReferenceRun(Path(results), index, tuple(timings), now - t_start, now - t_rep)
 
 
+def missing_figures(out: str | Path, kitti: bool = True, metric: str = "ate_posyaw") -> list[str]:
+    """The figure files of the reference report that are not in ``out``: the trajectory
+    overlays, the error against both sweeps, the training curves and (with ``kitti``) the
+    KITTI segment errors. A report shows a missing figure as a placeholder, which the page
+    check accepts; the reference report must have them all."""
+    names = ["trajectories_calibration", f"{metric}_vs_calibration", f"{metric}_vs_sync",
+             "training_curves"] + (["kitti_segments"] if kitti else [])
+    return [n for n in names if not (Path(out) / "figures" / f"{n}.png").is_file()]
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--results", default="vio-bench-results/reference")
@@ -216,8 +226,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         from vio_bench.reports.pagecheck import check_page
 
         res = check_page(run.index_html, screenshot=Path(args.out) / "screenshot.png")
-        print("page check:", "ok" if res.ok else "; ".join(res.problems))
-        return 0 if res.ok else 1
+        absent = missing_figures(args.out, kitti=not args.no_kitti)
+        problems = list(res.problems) + [f"figure {n} missing" for n in absent]
+        print("page check:", "; ".join(problems) or "ok")
+        return 1 if problems else 0
     return 0
 
 

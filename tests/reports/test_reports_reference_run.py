@@ -63,3 +63,12 @@ def test_reference_run_on_doubles(ref, tmp_path):
         dataset_registry=doubles.datasets())
     assert [t.n_jobs for t in again.timings] == [8, 8]
     assert len(ResultsStore(tmp_path / "res").rows()) == 16
+
+
+def test_missing_figures_names_what_the_reference_report_lacks(ref, tmp_path):
+    fig = tmp_path / "figures"
+    fig.mkdir()
+    for n in ("trajectories_calibration", "ate_posyaw_vs_calibration", "ate_posyaw_vs_sync"):
+        (fig / f"{n}.png").write_bytes(b"png")
+    assert ref.missing_figures(tmp_path) == ["training_curves", "kitti_segments"]
+    assert ref.missing_figures(tmp_path, kitti=False) == ["training_curves"]
