@@ -275,9 +275,11 @@ def train_model(model, spec: DataSpec, opts: TrainOptions, out: Path | str, name
         log.info("epoch 0: validation ATE %.3f m", v0["ate_m"])
         done = False
         sums, n = np.zeros(2), 0
+        last_eval_step = 0
 
         def evaluate_and_save() -> None:
-            nonlocal best, sums, n
+            nonlocal best, sums, n, last_eval_step
+            last_eval_step = step
             elapsed = time.perf_counter() - start
             v = validate()
             prog = _progress(step, elapsed, total_steps, opts.minutes)
@@ -320,7 +322,8 @@ def train_model(model, spec: DataSpec, opts: TrainOptions, out: Path | str, name
             if ran == 0:
                 break
             epoch += 1
-            evaluate_and_save()
+            if step != last_eval_step:  # not just validated within the epoch
+                evaluate_and_save()
             if opts.epochs is not None and epoch >= opts.epochs:
                 done = True
     return TrainResult(best_path, last_path, curves, best, epoch, step,
