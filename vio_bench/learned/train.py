@@ -71,7 +71,10 @@ class TrainOptions:
         augment_every: draw a perturbation per ``sequence`` pass or per ``window``.
         epochs, minutes: budget (``None``: unbounded; at least one must be set).
         batch_size, window: lanes and pairs per window.
-        lr, ratio_start, ratio_end: ``λ1 + λ2`` and the ``λ2/λ1`` schedule.
+        lr, ratio_start, ratio_end: ``λ1 + λ2`` and the ``λ2/λ1`` schedule. The paper gives
+            no rate; 1e-3 does not even over-fit one 30 s sequence with the ``small`` preset
+            (the f2f loss swings 0.02-0.06 from pass to pass for 45 passes), 1e-4 brings it
+            from 0.05 to 0.005 in 75 passes.
         alpha, beta: loss weights of rotation and translation.
         rms_alpha, rms_eps, clip_grad_norm: RMSProp smoothing/epsilon, gradient clipping.
         seed: seeds torch and every random draw of training.
@@ -92,7 +95,7 @@ class TrainOptions:
     minutes: float | None = 40.0
     batch_size: int = 8
     window: int = 16
-    lr: float = 1e-3
+    lr: float = 1e-4
     ratio_start: float = 100.0
     ratio_end: float = 0.1
     alpha: float = 1.0
