@@ -10,6 +10,7 @@ import pytest
 import torch
 
 from vio_bench.core.errors import ConfigError
+from vio_bench.learned.checkpoint import file_sha256
 from vio_bench.learned.config import preset_config
 from vio_bench.learned.flow_pretrain import (
     FlowNet,
@@ -62,6 +63,9 @@ def test_pretrain_then_start_vinet_from_the_encoder(tmp_path):
                      window=8, threads=1, init_encoder=str(res.checkpoint))
     vcard = json.loads(out.checkpoint.with_suffix(".json").read_text())
     assert vcard["training"]["init_encoder_source"] == "flow-pretrain"
+    # the card names the encoder file and its hash, not a path of this machine
+    assert vcard["training"]["init_encoder"] == res.checkpoint.name
+    assert vcard["training"]["init_encoder_sha256"] == file_sha256(res.checkpoint)
     with pytest.raises(ConfigError):
         load_pretrained_encoder(VINet(preset_config("small")).encoder, res.checkpoint)
     with pytest.raises(ConfigError, match="synthetic"):

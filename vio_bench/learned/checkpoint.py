@@ -49,7 +49,8 @@ def git_revision(start: Path | None = None) -> tuple[str | None, bool | None]:
     return commit or None, bool(status.strip())
 
 
-def _sha256(path: Path) -> str:
+def file_sha256(path: Path) -> str:
+    """SHA-256 hex digest of a file."""
     h = hashlib.sha256()
     with open(path, "rb") as f:
         for block in iter(lambda: f.read(1 << 20), b""):
@@ -97,7 +98,7 @@ def save_checkpoint(model, path: Path | str, card: dict[str, Any]) -> Path:
         "git_commit": commit,
         "git_dirty": dirty,
         **card,
-        "weights_sha256": _sha256(path),
+        "weights_sha256": file_sha256(path),
     }
     text = json.dumps(full, indent=2, sort_keys=True, default=_json_default)
     _atomic_write(card_path(path), lambda f: f.write(text.encode()))
@@ -155,7 +156,7 @@ def load_checkpoint(path: Path | str, map_location: str = "cpu"):
     if card.get("kind") not in ("vinet", "vnet"):
         raise ConfigError(f"{path}: a '{card.get('kind')}' checkpoint, not a VINet/VNet model")
     want = card.get("weights_sha256")
-    if want is not None and want != _sha256(path):
+    if want is not None and want != file_sha256(path):
         raise ConfigError(f"{path}: weights do not match the sha256 in {card_path(path)}")
     model = VINet(ModelConfig.from_dict(card["model"]))
     state = torch.load(path, map_location=map_location, weights_only=True)

@@ -148,6 +148,16 @@ def _progress(step: int, elapsed: float, total_steps: int | None, minutes: float
     return p
 
 
+def encoder_record(path: str | None) -> dict[str, str | None]:
+    """How a model card names the encoder it started from: the file's name and SHA-256, not
+    its path (a card travels with the weights; the path is only meaningful on one machine)."""
+    if not path:
+        return {"init_encoder": None, "init_encoder_sha256": None}
+    from vio_bench.learned.checkpoint import file_sha256
+
+    return {"init_encoder": Path(path).name, "init_encoder_sha256": file_sha256(Path(path))}
+
+
 def _init_encoder(model, path: str) -> str:
     from vio_bench.learned.checkpoint import card_path, read_card
 
@@ -251,8 +261,8 @@ def train_model(model, spec: DataSpec, opts: TrainOptions, out: Path | str, name
                  "camera_rate_hz": float(first.calib.camera_rate_hz),
                  "imu_rate_hz": float(first.calib.imu_rate_hz),
                  "augment": augment.canonical(), "augment_every": opts.augment_every},
-        "training": {**asdict(opts), "init_encoder_source": init_source,
-                     "steps_per_epoch": steps_per_epoch},
+        "training": {**asdict(opts), **encoder_record(opts.init_encoder),
+                     "init_encoder_source": init_source, "steps_per_epoch": steps_per_epoch},
         "seed": opts.seed,
         **(extra_card or {}),
     }
