@@ -289,6 +289,9 @@ def train(
     seed: Annotated[int, typer.Option(help="Training seed.")] = 0,
     init_encoder: Annotated[Path | None, typer.Option(help="Encoder weights: a `train flow` "
                                                       "checkpoint or a FlowNetS file.")] = None,
+    init_weights: Annotated[Path | None, typer.Option(help="Start from a whole checkpoint of "
+                                                      "the same model (continue or "
+                                                      "fine-tune).")] = None,
     option: Annotated[list[str] | None, typer.Option("--option", help="Training option "
                                                      "KEY=VALUE, e.g. batch_size=8.")] = None,
     model: Annotated[list[str] | None, typer.Option("--model", help="Model option "
@@ -315,6 +318,8 @@ def train(
 
         if init_encoder is not None:
             options["init_encoder"] = str(init_encoder)
+        if init_weights is not None:
+            options["init_weights"] = str(init_weights)
         result = train_main(kind, preset, dataset, out, loss, augment, epochs,
                             40.0 if minutes is None else minutes, seed, name=name,
                             model_options=dict(_key_values(model or [], "--model")) or None,

@@ -128,6 +128,30 @@ def test_train_main_validates_every_n_steps_within_an_epoch(tmp_path):
         TrainOptions(val_every_steps=0)
 
 
+def test_train_main_continues_from_a_whole_checkpoint(tmp_path):
+    small = dict(preset="tiny", minutes=None, n_train=1, n_val=1, train_duration_s=2.0,
+                 val_duration_s=2.0, batch_size=1, window=8, threads=1)
+    first = train_main("vinet", out=tmp_path / "a", epochs=1, **small)
+    start, _ = load_checkpoint(first.checkpoint)
+    # zero training steps are impossible, so check the weights at the start of the second
+    # run through its epoch-0 validation: it must equal the first run's final validation
+    second = train_main("vinet", out=tmp_path / "b", epochs=1, lr=1e-12,
+                        init_weights=str(first.last_checkpoint), **small)
+    rows_a = list(csv.DictReader(open(first.curves)))
+    rows_b = list(csv.DictReader(open(second.curves)))
+    assert float(rows_b[0]["val_ate_m"]) == pytest.approx(float(rows_a[-1]["val_ate_m"]))
+    card = json.loads(second.checkpoint.with_suffix(".json").read_text())
+    assert card["training"]["init_encoder_source"] == "checkpoint"
+    assert card["training"]["init_weights"] == first.last_checkpoint.name
+    assert card["training"]["init_weights_sha256"] is not None
+    assert start.cfg == preset_config("tiny")
+    with pytest.raises(ConfigError, match="different model"):
+        train_main("vnet", out=tmp_path / "c", epochs=1,
+                   init_weights=str(first.checkpoint), **small)
+    with pytest.raises(ConfigError, match="not both"):
+        TrainOptions(init_encoder="a.pt", init_weights="b.pt")
+
+
 def test_train_main_augmented_name_and_options(tmp_path):
     res = train_main("vinet", preset="tiny", out=tmp_path, augment="rot=0:20deg,dt=0:20ms",
                      epochs=1, minutes=None, n_train=1, n_val=1, train_duration_s=2.0,

@@ -81,6 +81,10 @@ class TrainOptions:
         threads: torch CPU threads.
         init_encoder: encoder weights to start from (a flow-pretraining checkpoint or a
             FlowNetS checkpoint), or ``None``.
+        init_weights: a whole VINet/VNet checkpoint of the same architecture to start from
+            (continue a training run or fine-tune a shipped model on other data), or
+            ``None``. The optimiser state and the λ2/λ1 schedule start afresh (for a plain
+            continuation set ``ratio_start`` to the run's ``ratio_end``).
         val_chunk: pairs per forward call in validation.
         val_every_steps: also validate (and checkpoint) every this many steps within an epoch
             (``None``: at the end of each epoch only).
@@ -106,6 +110,7 @@ class TrainOptions:
     seed: int = 0
     threads: int = 2
     init_encoder: str | None = None
+    init_weights: str | None = None
     val_chunk: int = 64
     val_every_steps: int | None = None
 
@@ -124,6 +129,9 @@ class TrainOptions:
             raise ConfigError(f"val_every_steps must be >= 1, got {self.val_every_steps}")
         if self.minutes is not None and not self.minutes > 0:
             raise ConfigError(f"minutes must be > 0, got {self.minutes}")
+        if self.init_encoder and self.init_weights:
+            raise ConfigError("give init_encoder or init_weights, not both (the whole "
+                              "checkpoint already holds an encoder)")
 
 
 @dataclass(frozen=True)
@@ -148,14 +156,31 @@ def _progress(step: int, elapsed: float, total_steps: int | None, minutes: float
     return p
 
 
-def encoder_record(path: str | None) -> dict[str, str | None]:
-    """How a model card names the encoder it started from: the file's name and SHA-256, not
-    its path (a card travels with the weights; the path is only meaningful on one machine)."""
-    if not path:
-        return {"init_encoder": None, "init_encoder_sha256": None}
+def start_record(opts: TrainOptions) -> dict[str, str | None]:
+    """How a model card names the weights a run started from: each file's name and SHA-256,
+    not its path (a card travels with the weights; a path means something on one machine)."""
     from vio_bench.learned.checkpoint import file_sha256
 
-    return {"init_encoder": Path(path).name, "init_encoder_sha256": file_sha256(Path(path))}
+    rec: dict[str, str | None] = {}
+    for key in ("init_encoder", "init_weights"):
+        path = getattr(opts, key)
+        rec[key] = Path(path).name if path else None
+        rec[f"{key}_sha256"] = file_sha256(Path(path)) if path else None
+    return rec
+
+
+def _init_weights(model, path: str) -> str:
+    from vio_bench.learned.checkpoint import load_checkpoint
+
+    source, _ = load_checkpoint(path)
+    if source.cfg != model.cfg:
+        diff = sorted(k for k, v in source.cfg.to_dict().items()
+                      if model.cfg.to_dict().get(k) != v)
+        raise ConfigError(f"init_weights {path}: a different model (fields differ: "
+                          f"{', '.join(diff)}); start it with the same preset, kind and "
+                          f"--model options")
+    model.load_state_dict(source.state_dict())
+    return "checkpoint"
 
 
 def _init_encoder(model, path: str) -> str:
@@ -231,7 +256,11 @@ def train_model(model, spec: DataSpec, opts: TrainOptions, out: Path | str, name
     torch.set_num_threads(max(1, opts.threads))
     rng = np.random.default_rng(opts.seed)
     hw = model.cfg.input_hw
-    init_source = _init_encoder(model, opts.init_encoder) if opts.init_encoder else "random"
+    init_source = "random"
+    if opts.init_encoder:
+        init_source = _init_encoder(model, opts.init_encoder)
+    elif opts.init_weights:
+        init_source = _init_weights(model, opts.init_weights)
 
     augment = perturb.parse_augment(opts.augment)
     t_load = time.perf_counter()
@@ -261,7 +290,7 @@ def train_model(model, spec: DataSpec, opts: TrainOptions, out: Path | str, name
                  "camera_rate_hz": float(first.calib.camera_rate_hz),
                  "imu_rate_hz": float(first.calib.imu_rate_hz),
                  "augment": augment.canonical(), "augment_every": opts.augment_every},
-        "training": {**asdict(opts), **encoder_record(opts.init_encoder),
+        "training": {**asdict(opts), **start_record(opts),
                      "init_encoder_source": init_source, "steps_per_epoch": steps_per_epoch},
         "seed": opts.seed,
         **(extra_card or {}),
