@@ -28,7 +28,7 @@ import math
 import sys
 from collections import defaultdict
 
-from vio_bench.reports.tables import build_table
+from vio_bench.reports.tables import build_table, column_of
 from vio_bench.runner.store import ResultsStore
 
 LEARNED = ("vinet", "vinet-aug", "vnet")
@@ -37,12 +37,15 @@ ONLINE_CALIBRATION_SUFFIX = "-calib"  # estimators that estimate the calibration
 METRICS = ("ate_posyaw", "final_position_error")
 
 
-def per_sequence(store: ResultsStore, dataset: str, perturbation: str) -> dict:
-    """``{estimator: {sequence: {metric: mean over done seeds}}}`` and the failed counts."""
+def per_sequence(store: ResultsStore, dataset: str, key: str) -> tuple[dict, dict]:
+    """``{estimator: {sequence: {metric: mean over done seeds}}}`` of the calibration column
+    ``key`` (``"rot=0"`` holds the unperturbed runs and ``rot=0deg`` alike), and the failed
+    counts ``{estimator: {sequence: n}}``."""
     acc: dict = defaultdict(lambda: defaultdict(lambda: defaultdict(list)))
     failed: dict = defaultdict(lambda: defaultdict(int))
     for row in store.rows(dataset=dataset):
-        if row["perturbation"] != perturbation:
+        column = column_of("calibration", row["perturbation"])
+        if column is None or column.key != key:
             continue
         if row["status"] != "done":
             failed[row["estimator"]][row["sequence"]] += 1
@@ -78,9 +81,9 @@ def main(argv: list[str] | None = None) -> int:
 
     print("calibration table (ATE posyaw, m):")
     for est in table.estimators:
-        print(f"  {est:16s}" + "".join(f"{table.cell(est, k).text():>22s}" for k in keys))
+        print(f"  {est:16s}" + "".join(f" {table.cell(est, k).text():>26s}" for k in keys))
 
-    means, failed = per_sequence(store, args.dataset, "none")
+    means, failed = per_sequence(store, args.dataset, "rot=0")
     sequences = sorted(means.get("vinet", {}))
     print("\nat 0°, per test sequence (mean over seeds): ATE posyaw / final position error, m")
     for est in (*LEARNED, *FLOORS):
