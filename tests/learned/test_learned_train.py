@@ -152,6 +152,19 @@ def test_train_main_continues_from_a_whole_checkpoint(tmp_path):
         TrainOptions(init_encoder="a.pt", init_weights="b.pt")
 
 
+def test_the_card_records_the_revision_training_started_from(tmp_path, monkeypatch):
+    from vio_bench.learned import checkpoint
+
+    calls = iter([("commit-at-start", False)])
+    monkeypatch.setattr(checkpoint, "git_revision",
+                        lambda start=None: next(calls, ("commit-later", True)))
+    res = train_main("vinet", preset="tiny", out=tmp_path, epochs=1, minutes=None, n_train=1,
+                     n_val=1, train_duration_s=2.0, val_duration_s=2.0, batch_size=1,
+                     window=8, threads=1)
+    card = json.loads(res.checkpoint.with_suffix(".json").read_text())
+    assert (card["git_commit"], card["git_dirty"]) == ("commit-at-start", False)
+
+
 def test_train_main_augmented_name_and_options(tmp_path):
     res = train_main("vinet", preset="tiny", out=tmp_path, augment="rot=0:20deg,dt=0:20ms",
                      epochs=1, minutes=None, n_train=1, n_val=1, train_duration_s=2.0,

@@ -77,8 +77,9 @@ def save_checkpoint(model, path: Path | str, card: dict[str, Any]) -> Path:
         model: a :class:`~vio_bench.learned.model.VINet`.
         path: the ``.pt`` file.
         card: card fields (``name``, ``data``, ``training``, ``validation``...); ``format``,
-            ``kind``, ``model``, ``n_parameters``, ``torch_version``, ``weights_sha256`` and
-            the git fields are filled in.
+            ``kind``, ``model``, ``n_parameters``, ``torch_version`` and ``weights_sha256``
+            are filled in, and the git fields unless the card has them (training records
+            the revision it started from).
 
     Returns:
         the ``.pt`` path.

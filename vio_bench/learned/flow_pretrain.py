@@ -205,7 +205,7 @@ def flow_pretrain_main(
     Raises:
         ConfigError: a dataset other than ``synthetic`` (exact flow needs the simulator).
     """
-    from vio_bench.learned.checkpoint import save_checkpoint
+    from vio_bench.learned.checkpoint import git_revision, save_checkpoint
     from vio_bench.learned.train_data import DataSpec, load_split
 
     if dataset.partition(":")[0] != "synthetic":
@@ -240,7 +240,9 @@ def flow_pretrain_main(
     path = out / f"{name}.pt"
     best, step, epoch = math.inf, 0, 0
     start = time.perf_counter()
+    commit, dirty = git_revision()  # at the start: the tree may change during the run
     card = {"name": name, "kind": "flow", "preset": preset, "seed": seed,
+            "git_commit": commit, "git_dirty": dirty,
             "data": {**spec.to_dict(), "n_pairs": n_pairs, "n_val_pairs": n_val_pairs,
                      "max_gap": max_gap, "input_hw": list(hw)},
             "training": {"optimizer": "adam", "lr": lr, "batch_size": batch_size,

@@ -246,10 +246,12 @@ def train_model(model, spec: DataSpec, opts: TrainOptions, out: Path | str, name
 
     from vio_bench import perturb
     from vio_bench.learned.batcher import LaneBatcher
-    from vio_bench.learned.checkpoint import save_checkpoint
+    from vio_bench.learned.checkpoint import git_revision, save_checkpoint
     from vio_bench.learned.data import prepare_sequence
     from vio_bench.learned.inference import evaluate_arrays
 
+    # the code that trains is the code of the start: the tree may change while a run goes on
+    commit, dirty = git_revision()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(opts.seed)
@@ -285,7 +287,7 @@ def train_model(model, spec: DataSpec, opts: TrainOptions, out: Path | str, name
     best_path, last_path = out / f"{name}.pt", out / f"{name}-last.pt"
     first = train_seqs[0]
     card_base = {
-        "name": name,
+        "name": name, "git_commit": commit, "git_dirty": dirty,
         "data": {**spec.to_dict(), "input_hw": list(hw),
                  "camera_rate_hz": float(first.calib.camera_rate_hz),
                  "imu_rate_hz": float(first.calib.imu_rate_hz),
