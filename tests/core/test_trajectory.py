@@ -77,8 +77,9 @@ def test_slice_and_shift():
 
 @given(st.integers(0, 10**18))
 def test_ns_seconds_round_trip_below_precision_limit(t):
-    # float64 seconds keep ns exactly only up to ~2**53 ns (~104 days)
-    t = t % (2**52)
+    # float64 seconds keep ns exactly only up to 2**51 ns (~26 days): from 2**52 ns on the
+    # product seconds * 1e9 is itself spaced 1 ns apart, and the round trip can miss by 1 ns
+    t = t % (2**51)
     assert int(sec_to_ns(ns_to_sec(np.int64(t)))) == t
 
 

@@ -13,7 +13,10 @@ def sec_to_ns(t_s: np.ndarray | float) -> np.ndarray:
 
 
 def ns_to_sec(t_ns: np.ndarray | int) -> np.ndarray:
-    """Integer nanoseconds to float seconds (``float64``)."""
+    """Integer nanoseconds to float seconds (``float64``).
+
+    Exact in the round trip through :func:`sec_to_ns` only below 2**51 ns (~26 days), so
+    absolute stamps (EuRoC's are Unix epoch nanoseconds) stay integer inside the library."""
     return np.asarray(t_ns, dtype=np.int64).astype(np.float64) / NS_PER_S
 
 
