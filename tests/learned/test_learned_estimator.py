@@ -46,6 +46,7 @@ def test_missing_checkpoint_names_the_file_and_the_training_command(tmp_path, mo
     assert str(tmp_path / "checkpoints" / "vinet-aug.pt") in msg
     assert str(tmp_path / "checkpoints" / "vinet-aug.json") in msg
     assert "vio-bench train vinet" in msg and "--augment rot=0:20deg" in msg
+    assert "checkpoints/README.md" in msg
     with pytest.raises(ConfigError, match="nope.pt"):
         VINetEstimator().run(seq, {"checkpoint": str(tmp_path / "nope.pt")})
 

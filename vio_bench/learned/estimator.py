@@ -119,7 +119,8 @@ class LearnedEstimator:
         if missing:
             what = " and ".join(str(p) for p in missing)
             msg = (f"{self.name}: checkpoint file missing: {what}; train it with: "
-                   f"{self.train_command(path.parent)}")
+                   f"{self.train_command(path.parent)} (the shipped models' recipe, with "
+                   f"the flow-pretrained encoder: vio_bench/learned/checkpoints/README.md)")
             if given:
                 raise ConfigError(msg)
             raise EstimatorFailure(msg)
