@@ -287,6 +287,8 @@ def train(
     minutes: Annotated[float | None, typer.Option(help="Stop after this many minutes.")]
     = None,
     seed: Annotated[int, typer.Option(help="Training seed.")] = 0,
+    train_sequences: Annotated[int, typer.Option(help="Number of synthetic training "
+                                                 "sequences (train-0 ...; vinet/vnet).")] = 48,
     init_encoder: Annotated[Path | None, typer.Option(help="Encoder weights: a `train flow` "
                                                       "checkpoint or a FlowNetS file.")] = None,
     init_weights: Annotated[Path | None, typer.Option(help="Start from a whole checkpoint of "
@@ -322,6 +324,7 @@ def train(
             options["init_weights"] = str(init_weights)
         result = train_main(kind, preset, dataset, out, loss, augment, epochs,
                             40.0 if minutes is None else minutes, seed, name=name,
+                            n_train=train_sequences,
                             model_options=dict(_key_values(model or [], "--model")) or None,
                             **options)
     typer.echo(f"wrote {result.checkpoint} (validation ATE {result.best_val_ate_m:.3f} m, "

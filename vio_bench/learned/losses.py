@@ -146,10 +146,24 @@ class JointSchedule:
         return self.lr / (1.0 + r), self.lr * r / (1.0 + r)
 
 
+OPTIMIZERS = ("rmsprop", "adam")
+
+
 def rmsprop(params: list[torch.nn.Parameter], lr: float, alpha: float = 0.99,
             eps: float = 1e-6) -> torch.optim.RMSprop:
     """The paper's optimiser: SGD with an RMSProp adaptive rate."""
     return torch.optim.RMSprop(params, lr=lr, alpha=alpha, eps=eps)
+
+
+def make_optimizer(kind: str, params: list[torch.nn.Parameter], lr: float,
+                   rms_alpha: float = 0.99, eps: float = 1e-6) -> torch.optim.Optimizer:
+    """``rmsprop`` (the paper's) or ``adam`` (a departure: RMSProp's rate with momentum and bias
+    correction; ``rms_alpha`` is its second-moment decay, its first-moment decay is 0.9)."""
+    if kind == "rmsprop":
+        return rmsprop(params, lr, rms_alpha, eps)
+    if kind == "adam":
+        return torch.optim.Adam(params, lr=lr, betas=(0.9, rms_alpha), eps=eps)
+    raise ConfigError(f"unknown optimizer '{kind}'; known: {', '.join(OPTIMIZERS)}")
 
 
 class Updater:
@@ -161,12 +175,14 @@ class Updater:
         schedule: rates (only ``lr`` is used outside ``joint``).
         joint_mode: one of :data:`JOINT_MODES`.
         clip_grad_norm: clip each gradient to this norm (``0``: no clipping).
-        rms_alpha, rms_eps: RMSProp smoothing and epsilon.
+        rms_alpha, rms_eps: RMSProp smoothing and epsilon (Adam: second-moment decay, epsilon).
+        optimizer: one of :data:`OPTIMIZERS`.
     """
 
     def __init__(self, model: torch.nn.Module, loss: str, schedule: JointSchedule,
                  joint_mode: str = "two-step", clip_grad_norm: float = 5.0,
-                 rms_alpha: float = 0.99, rms_eps: float = 1e-6) -> None:
+                 rms_alpha: float = 0.99, rms_eps: float = 1e-6,
+                 optimizer: str = "rmsprop") -> None:
         if loss not in LOSS_MODES:
             raise ConfigError(f"unknown loss '{loss}'; known: {', '.join(LOSS_MODES)}")
         if joint_mode not in JOINT_MODES:
@@ -178,9 +194,11 @@ class Updater:
         self.pre_params = [p for p in self.all_params if id(p) in pre]
         self.opt_pose = self.opt_f2f = None
         if loss == "se3" or (loss == "joint" and joint_mode == "two-step"):
-            self.opt_pose = rmsprop(self.all_params, schedule.lr, rms_alpha, rms_eps)
+            self.opt_pose = make_optimizer(optimizer, self.all_params, schedule.lr, rms_alpha,
+                                           rms_eps)
         if loss in ("f2f", "joint"):
-            self.opt_f2f = rmsprop(self.pre_params, schedule.lr, rms_alpha, rms_eps)
+            self.opt_f2f = make_optimizer(optimizer, self.pre_params, schedule.lr, rms_alpha,
+                                          rms_eps)
 
     def rates(self, progress: float) -> tuple[float, float]:
         """``(λ1, λ2)`` in use at ``progress`` (the unused one is 0)."""

@@ -35,6 +35,7 @@ from vio_bench.core.errors import ConfigError
 from vio_bench.learned.losses import (
     JOINT_MODES,
     LOSS_MODES,
+    OPTIMIZERS,
     ORIGINS,
     JointSchedule,
     LossWeights,
@@ -77,6 +78,8 @@ class TrainOptions:
             from 0.05 to 0.005 in 75 passes.
         alpha, beta: loss weights of rotation and translation.
         rms_alpha, rms_eps, clip_grad_norm: RMSProp smoothing/epsilon, gradient clipping.
+        optimizer: ``rmsprop`` (the paper's) or ``adam`` (a departure, see
+            :func:`~vio_bench.learned.losses.make_optimizer`).
         seed: seeds torch and every random draw of training.
         threads: torch CPU threads.
         init_encoder: encoder weights to start from (a flow-pretraining checkpoint or a
@@ -107,6 +110,7 @@ class TrainOptions:
     rms_alpha: float = 0.99
     rms_eps: float = 1e-6
     clip_grad_norm: float = 5.0
+    optimizer: str = "rmsprop"
     seed: int = 0
     threads: int = 2
     init_encoder: str | None = None
@@ -116,7 +120,7 @@ class TrainOptions:
 
     def __post_init__(self) -> None:
         checks = ((self.loss, LOSS_MODES, "loss"), (self.joint_mode, JOINT_MODES, "joint_mode"),
-                  (self.origin, ORIGINS, "origin"),
+                  (self.origin, ORIGINS, "origin"), (self.optimizer, OPTIMIZERS, "optimizer"),
                   (self.augment_every, AUGMENT_EVERY, "augment_every"))
         for value, allowed, what in checks:
             if value not in allowed:
@@ -279,7 +283,8 @@ def train_model(model, spec: DataSpec, opts: TrainOptions, out: Path | str, name
                           redraw_each_window=opts.augment_every == "window")
     weights = LossWeights(opts.alpha, opts.beta)
     updater = Updater(model, opts.loss, JointSchedule(opts.lr, opts.ratio_start, opts.ratio_end),
-                      opts.joint_mode, opts.clip_grad_norm, opts.rms_alpha, opts.rms_eps)
+                      opts.joint_mode, opts.clip_grad_norm, opts.rms_alpha, opts.rms_eps,
+                      opts.optimizer)
     steps_per_epoch = len(batcher)
     total_steps = opts.epochs * steps_per_epoch if opts.epochs else None
 
