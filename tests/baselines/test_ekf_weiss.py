@@ -67,6 +67,8 @@ def random_state(rng: np.random.Generator, calib: bool) -> NominalState:
     x.lam = 1.7
     x.R_V_W = exp3(rng.normal(size=3))
     x.p_V_W = rng.normal(size=3)
+    x.c_W = rng.normal(size=3)
+    x.p_V_0 = rng.normal(size=3)
     if calib:
         x.t_d = 0.03
     return x
@@ -254,6 +256,28 @@ def test_anchoring_clones_the_camera_pose_into_the_visual_frame():
     assert np.abs(P[L.TH_VW, L.TH]).max() > 0.1 * P[L.TH, L.TH].max()
     # the same pose again carries no new information: zero residual
     assert ekf.mahalanobis2(z_p, z_R, 0.02, np.radians(0.5)) < 1e-12
+
+
+def test_after_anchoring_scale_and_frame_rotation_act_on_the_motion_since():
+    """Far from the origins the frame's scale and rotation must not act as a position offset:
+    right after anchoring the pose does not depend on them, and later only through the
+    displacement since the anchor."""
+    rng = np.random.default_rng(6)
+    L = StateLayout()
+    x = random_state(rng, False)
+    x.p_W = np.array([480.0, -120.0, 3.0])  # a car half a kilometre from where it started
+    ekf = WeissEkf(L, x, np.eye(L.dim) * 1e-3, ImuNoiseDiag.from_imu_noise(ImuNoise()),
+                   DriftNoise(), G)
+    ekf.add_imu(0, np.zeros(3), -G)
+    z_p = np.array([95.0, 20.0, -4.0])  # the odometry's own far-away coordinates
+    ekf.anchor_at_pose(z_p, exp3(np.array([0.1, 0.2, 0.3])), 0.02, np.radians(0.5))
+    H = pose_jacobian(ekf.x, L, ekf.body_rate())
+    np.testing.assert_allclose(H[0:3, L.LAM], 0.0, atol=1e-9)
+    np.testing.assert_allclose(H[0:3, L.TH_VW], 0.0, atol=1e-9)
+    step = np.array([2.0, -1.0, 0.5])
+    ekf.x.p_W = ekf.x.p_W + step
+    H = pose_jacobian(ekf.x, L, ekf.body_rate())
+    np.testing.assert_allclose(H[0:3, L.LAM][:, 0], ekf.x.R_V_W @ step, atol=1e-9)
 
 
 def test_scale_restart_and_drift_widen_only_their_states():
@@ -466,28 +490,37 @@ def test_euroc_like_test_split_beats_dead_reckoning_fivefold(test_split):
 
     for seq in test_split["euroc-like"]:
         ekf, imu = _ate(EkfWeiss, seq), _ate(ImuOnly, seq)
-        # measured: 0.26 and 0.30 m against 8.9 and 8.4 m
+        # measured: 0.25 and 0.12 m
         assert ekf * 5 <= imu, (seq.id, ekf, imu)
         assert ekf <= 0.6, (seq.id, ekf)
 
 
 @pytest.mark.slow
 def test_euroc_like_test_split_meets_the_ate_target(test_split):
-    # measured 0.26 m and 0.30 m: test-1 sits at the target (the val split gives 0.30-0.46 m)
+    # measured 0.25 m and 0.12 m (the first three val sequences: 0.15, 0.21, 0.24 m)
     for seq in test_split["euroc-like"]:
         assert _ate(EkfWeiss, seq) <= 0.30, seq.id
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason="target not met: measured 3.6 % (test-0) and 2.5 % (test-1) KITTI "
-                   "error; dead reckoning alone gets 1.2 % and 4.5 %", strict=False)
 def test_kitti_like_test_split_meets_the_kitti_target(test_split):
+    # measured 0.70 % (test-0) and 0.77 % (test-1)
+    for seq in test_split["kitti-like"]:
+        ekf = _ate(EkfWeiss, seq, "kitti_t_pct")
+        assert ekf <= 3.0, (seq.id, ekf)
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(reason="target not met on test-0: 0.70 % against dead reckoning's 1.17 % "
+                   "(1.7x; test-1: 0.77 % against 4.54 %, 5.9x); the kitti-like IMU is "
+                   "navigation grade, so 5x would need 0.23 % from a monocular VO",
+                   strict=True)
+def test_kitti_like_test_split_beats_dead_reckoning_fivefold(test_split):
     from vio_bench.baselines.imu_only import ImuOnly
 
     for seq in test_split["kitti-like"]:
         ekf = _ate(EkfWeiss, seq, "kitti_t_pct")
-        assert ekf <= 3.0, (seq.id, ekf)
-        assert ekf * 5 <= _ate(ImuOnly, seq, "kitti_t_pct"), seq.id
+        assert ekf * 5 <= _ate(ImuOnly, seq, "kitti_t_pct"), (seq.id, ekf)
 
 
 @pytest.mark.slow

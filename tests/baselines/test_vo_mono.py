@@ -148,9 +148,12 @@ def test_a_session_starts_in_the_first_keyframe_s_frame(flight):
     assert np.linalg.norm(out.T_V_C[:3, 3]) == pytest.approx(1.0)  # the unit is this baseline
     T_true = se3.inverse(T_W_C[out.ref_index]) @ T_W_C[out.index]
     # the pair spans tens of degrees of rotation: a wrong convention would be off by as much
-    assert np.degrees(so3.angle_between(out.T_V_C[:3, :3], T_true[:3, :3])) < 1.0
+    # (measured 1.2 deg with the odometry's 11-px KLT window)
+    assert np.degrees(so3.angle_between(out.T_V_C[:3, :3], T_true[:3, :3])) < 2.0
     cos = out.T_V_C[:3, 3] @ T_true[:3, 3] / np.linalg.norm(T_true[:3, 3])
-    assert np.degrees(np.arccos(min(cos, 1.0))) < 8.0  # measured 4.4 deg
+    # a wrong convention would point it elsewhere entirely; measured 8.6 deg with the 11-px
+    # KLT window (4.4 with 21 px, 10.4 with 15 px: one two-view estimate, noisy)
+    assert np.degrees(np.arccos(min(cos, 1.0))) < 15.0
 
 
 def test_vo_mono_follows_a_short_flight(flight):

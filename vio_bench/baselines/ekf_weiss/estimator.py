@@ -92,7 +92,7 @@ class EkfWeiss:
     """Loosely coupled VO + IMU error-state EKF with the visual scale as a state."""
 
     name = "ekf-weiss"
-    version = "1.0.0"
+    version = "1.1.0"
     calibrates = False
 
     def default_params(self) -> dict[str, Any]:
@@ -167,7 +167,7 @@ class EkfWeissCalib(EkfWeiss):
     """``ekf-weiss`` that also estimates the camera-IMU extrinsic and time offset online."""
 
     name = "ekf-weiss-calib"
-    version = "1.0.0"
+    version = "1.1.0"
     calibrates = True
 
 

@@ -201,6 +201,9 @@ class WeissEkf:
             d2 = float(r @ np.linalg.solve(S, r))
         except np.linalg.LinAlgError as exc:
             raise EstimatorFailure(f"singular innovation covariance: {exc}") from exc
+        if not np.isfinite(d2):
+            raise EstimatorFailure("numerical failure: NaN or inf in the filter state "
+                                   "(innovation of a visual pose)")
         return r, H, Rm, d2
 
     def mahalanobis2(
@@ -302,16 +305,27 @@ class WeissEkf:
         ``H_x dx + H_V dV = n``, the new frame error is ``dV = H_V^-1 (n - H_x dx)``, and the
         covariance is mapped exactly through that (the frame becomes a *clone* of the current
         camera pose). Later poses of the same odometry frame then act as measurements of the
-        motion since this one, so odometry drift before it no longer matters. The pose itself
-        is used up by this; it is not also fused as an update.
+        motion since this one, so odometry drift before it no longer matters. The anchor
+        constants ``(c_W, p_V_0)`` become the camera position and this VO position, so the
+        frame's scale and rotation act on the motion from here. The pose itself is used up by
+        this; it is not also fused as an update.
         """
         L, x = self.layout, self.x
         w = self.body_rate()
+        # nominal frame from the camera pose predicted at the capture time, anchored there
+        tau = -x.t_d
+        wxp = np.cross(w, x.p_I_C)
+        p_W_C = x.p_W + x.R_W_I @ x.p_I_C + tau * (x.v_W + x.R_W_I @ wxp)
+        R_W_C = x.R_W_I @ x.R_I_C @ exp3(tau * (x.R_I_C.T @ w))
+        x.R_V_W = orthonormalize(R_V_C @ R_W_C.T)
+        x.c_W = p_W_C
+        x.p_V_0 = np.array(p_V_C, dtype=float)
+        x.p_V_W = np.zeros(3)
+        # covariance: linearised at the new nominal frame
         H = pose_jacobian(x, L, w)
         v_idx = np.r_[L.TH_VW, L.P_VW]
         o_idx = np.setdiff1d(np.arange(L.dim), v_idx)
-        H_V = H[:, v_idx]
-        H_V_inv = np.linalg.inv(H_V)
+        H_V_inv = np.linalg.inv(H[:, v_idx])
         A = np.eye(L.dim)
         A[v_idx, :] = 0.0
         A[np.ix_(v_idx, o_idx)] = -H_V_inv @ H[:, o_idx]
@@ -321,13 +335,6 @@ class WeissEkf:
         Rm = np.diag([sp * sp] * 3 + [sigma_rot_rad**2] * 3)
         P = A @ self.kf.P @ A.T + B @ Rm @ B.T
         self.kf.P = 0.5 * (P + P.T)
-        # nominal frame from the camera pose predicted at the capture time
-        tau = -x.t_d
-        wxp = np.cross(w, x.p_I_C)
-        p_W_C = x.p_W + x.R_W_I @ x.p_I_C + tau * (x.v_W + x.R_W_I @ wxp)
-        R_W_C = x.R_W_I @ x.R_I_C @ exp3(tau * (x.R_I_C.T @ w))
-        x.R_V_W = orthonormalize(R_V_C @ R_W_C.T)
-        x.p_V_W = np.asarray(p_V_C, dtype=float) / x.lam - x.R_V_W @ p_W_C
 
     # health -----------------------------------------------------------------------------
     def sigmas(self) -> np.ndarray:

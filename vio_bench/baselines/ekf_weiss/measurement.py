@@ -3,14 +3,20 @@
 The monocular odometry reports the camera pose ``T_V_C`` in its own visual frame V, whose
 translation is in VO units. After Weiss & Siegwart (ICRA 2012, eq. 13-16) the model is
 
-    p_V_C = lambda * (R_V_W @ p_W_C(t - t_d) + p_V_W),
+    p_V_C = p_V_0 + lambda * (R_V_W @ (p_W_C(t - t_d) - c_W) + p_V_W),
     R_V_C = R_V_W @ R_W_C(t - t_d),
     p_W_C = p_W + R_W_I @ p_I_C,   R_W_C = R_W_I @ R_I_C,
 
 with ``lambda`` the visual scale (VO units per metre), ``(R_V_W, p_V_W)`` the metric drift of
-the visual frame and, in the calibrating variant, ``t_d`` the residual clock offset (Li &
-Mourikis, IJRR 2014): the camera pose at ``t - t_d`` is extrapolated from the state at ``t``
-with the current velocity and body rate.
+the visual frame, ``(c_W, p_V_0)`` constants set when the frame is anchored (the camera
+position then, in W, and its VO position). With ``c_W = p_V_0 = 0`` this is Weiss's model;
+the anchor constants make the scale and the frame rotation act on the displacement since the
+anchor instead of on the position relative to the origins: far from them (a car 500 m
+down the road) a small scale or rotation error of the frame would otherwise be a large
+position offset, and its uncertainty would be spent on the offset instead of on the motion.
+In the calibrating variant ``t_d`` is the residual clock offset (Li & Mourikis, IJRR 2014):
+the camera pose at ``t - t_d`` is extrapolated from the state at ``t`` with the current
+velocity and body rate.
 
 Convention: residual order ``(position (3) in VO units, rotation (3) in C)``; the rotation
 residual is ``Log(R_V_C_pred^T @ R_V_C_meas)``; Jacobians are w.r.t. the error state of
@@ -40,7 +46,7 @@ def predict_pose(x: NominalState, omega_I: np.ndarray) -> tuple[np.ndarray, np.n
     wxp = np.cross(omega_I, x.p_I_C)
     p_W_C = x.p_W + R @ x.p_I_C + tau * (x.v_W + R @ wxp)
     R_W_C = R @ x.R_I_C @ exp3(tau * (x.R_I_C.T @ omega_I))
-    return x.lam * (x.R_V_W @ p_W_C + x.p_V_W), x.R_V_W @ R_W_C
+    return x.p_V_0 + x.lam * (x.R_V_W @ (p_W_C - x.c_W) + x.p_V_W), x.R_V_W @ R_W_C
 
 
 def pose_residual(
@@ -63,14 +69,14 @@ def pose_jacobian(x: NominalState, layout: StateLayout, omega_I: np.ndarray) -> 
     tau = -x.t_d
     w_C = x.R_I_C.T @ omega_I
     wxp = np.cross(omega_I, x.p_I_C)
-    p_W_C = x.p_W + R @ x.p_I_C + tau * (x.v_W + R @ wxp)
+    d_W = x.p_W + R @ x.p_I_C + tau * (x.v_W + R @ wxp) - x.c_W  # camera from the anchor
     A = lam * Rvw
     H[0:3, L.P] = A
     H[0:3, L.V] = tau * A
     H[0:3, L.TH] = -A @ R @ (skew(x.p_I_C) + tau * skew(wxp))
     H[0:3, L.BG] = tau * A @ R @ skew(x.p_I_C)
-    H[0:3, L.LAM] = (Rvw @ p_W_C + x.p_V_W)[:, None]
-    H[0:3, L.TH_VW] = -A @ skew(p_W_C)
+    H[0:3, L.LAM] = (Rvw @ d_W + x.p_V_W)[:, None]
+    H[0:3, L.TH_VW] = -A @ skew(d_W)
     H[0:3, L.P_VW] = lam * np.eye(3)
 
     E_T = exp3(tau * w_C).T

@@ -7,7 +7,9 @@ each error rotation is a 3-vector ``dtheta`` applied on the right of its nominal
 
 Convention: ``R_W_I`` maps IMU-frame vectors into W; ``R_V_W`` maps W into the visual frame V
 of the monocular odometry (its first keyframe's camera frame, arbitrary scale);
-``p_V_W`` is the metric position of W's origin in V's axes (see ``measurement``); ``T_I_C``
+``p_V_W`` is the metric offset of the visual frame in V's axes (see ``measurement``);
+``c_W`` and ``p_V_0`` are the constants of the last anchoring (a world point and the VO
+position it corresponds to), about which the visual frame's scale and rotation act; ``T_I_C``
 is the camera pose in the IMU frame; ``t_d`` (s) is the camera-minus-IMU clock offset left
 over after the nominal calibration, so a frame stamped ``t`` (IMU clock per the calibration)
 was captured at ``t - t_d``.
@@ -71,14 +73,18 @@ class NominalState:
         p_W: ``(3,)`` IMU position in W, m.   v_W: ``(3,)`` velocity in W, m/s.
         R_W_I: ``(3, 3)`` attitude.           bg, ba: ``(3,)`` gyro (rad/s), accel (m/s^2) bias.
         lam: visual scale (VO units per metre).
-        R_V_W: ``(3, 3)``, p_V_W: ``(3,)`` metric pose of W in the visual frame.
+        R_V_W: ``(3, 3)``, p_V_W: ``(3,)`` metric pose of W in the visual frame, relative to
+            the anchor.
+        c_W: ``(3,)`` anchor point in W, m; p_V_0: ``(3,)`` VO position at the anchor, VO
+            units. Constants between anchorings, not error states (both zero: the visual
+            frame acts about W's origin).
         p_I_C: ``(3,)``, R_I_C: ``(3, 3)`` camera-IMU extrinsic.
         t_d: residual time offset, s.
     """
 
     __slots__ = (
-        "t_ns", "p_W", "v_W", "R_W_I", "bg", "ba", "lam", "R_V_W", "p_V_W", "p_I_C", "R_I_C",
-        "t_d",
+        "t_ns", "p_W", "v_W", "R_W_I", "bg", "ba", "lam", "R_V_W", "p_V_W", "c_W", "p_V_0",
+        "p_I_C", "R_I_C", "t_d",
     )
 
     def __init__(
@@ -100,6 +106,8 @@ class NominalState:
         self.lam = 1.0
         self.R_V_W = np.eye(3)
         self.p_V_W = np.zeros(3)
+        self.c_W = np.zeros(3)
+        self.p_V_0 = np.zeros(3)
         self.p_I_C = np.array(T_I_C[:3, 3], dtype=float)
         self.R_I_C = np.array(T_I_C[:3, :3], dtype=float)
         self.t_d = 0.0
@@ -134,6 +142,7 @@ class NominalState:
         return np.concatenate(
             [
                 self.p_W, self.v_W, self.R_W_I.ravel(), self.bg, self.ba, [self.lam],
-                self.R_V_W.ravel(), self.p_V_W, self.p_I_C, self.R_I_C.ravel(), [self.t_d],
+                self.R_V_W.ravel(), self.p_V_W, self.c_W, self.p_V_0, self.p_I_C,
+                self.R_I_C.ravel(), [self.t_d],
             ]
         )

@@ -19,9 +19,13 @@ VO_PREFIX = "vo_"
 FRONTEND_PREFIX = "frontend_"
 
 # The odometry's defaults for the shared front-end: a larger feature budget than the
-# front-end's own (PnP and triangulation need many tracks) and keyframes on parallax only.
+# front-end's own (PnP and triangulation need many tracks), keyframes on parallax only, and
+# an 11-px KLT window (the front-end's 21 px costs ~2.5x the tracking time; on the simulated
+# validation sequences the smaller window gave ekf-weiss a lower error on 7 of 9 and vo-mono
+# on 3 of 5, see BENCHMARKS.md).
 FRONTEND_DEFAULTS = {
     "max_features": 200,
+    "klt_window_px": 11,
     "keyframe_min_parallax_px": 12.0,
     "keyframe_max_interval_s": 1.0,
     "keyframe_min_track_ratio": 0.5,
