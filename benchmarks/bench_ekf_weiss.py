@@ -6,6 +6,11 @@ Usage::
 
     python benchmarks/bench_ekf_weiss.py [--duration 60] [--seed 3000000]
         [--presets euroc-like,kitti-like] [--estimators ekf-weiss,ekf-weiss-calib,vo-mono]
+        [--param KEY=VALUE ...]
+
+``--param`` overrides an estimator parameter for every run (e.g.
+``--param frontend_klt_window_px=21`` for the front-end's own KLT window); the table's
+``params`` column says which.
 
 Data: the simulator's presets at their default resolutions (euroc-like 320x240 at 20 Hz,
 kitti-like 620x188 at 10 Hz); the default seed is the first test-split sequence. Frames are
@@ -25,7 +30,7 @@ import time
 _ONE_THREAD = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
 
-def _child(name: str, preset: str, seed: int, duration: float, q) -> None:
+def _child(name: str, preset: str, seed: int, duration: float, params: dict, q) -> None:
     os.environ.update(_ONE_THREAD)  # before numpy loads in this fresh process
     try:
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
@@ -46,7 +51,7 @@ def _child(name: str, preset: str, seed: int, duration: float, q) -> None:
                                         seq.camera.width, seq.camera.height))
     est = default_estimators().create(name)
     tic = time.perf_counter()
-    out = est.run(seq, {})
+    out = est.run(seq, params)
     wall = time.perf_counter() - tic
     m = evaluate(out, seq.groundtruth)
     q.put({
@@ -63,25 +68,39 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=3_000_000, help="simulator seed")
     ap.add_argument("--presets", default="euroc-like,kitti-like")
     ap.add_argument("--estimators", default="ekf-weiss,ekf-weiss-calib,vo-mono")
+    ap.add_argument("--param", action="append", default=[], metavar="KEY=VALUE",
+                    help="estimator parameter override (repeatable; numbers as numbers)")
     args = ap.parse_args(argv)
+    params = {}
+    for item in args.param:
+        key, _, value = item.partition("=")
+        try:
+            params[key] = int(value)
+        except ValueError:
+            try:
+                params[key] = float(value)
+            except ValueError:
+                params[key] = value
+    label = ", ".join(args.param) or "defaults"
     ctx = mp.get_context("spawn")
     rows = []
     for preset in args.presets.split(","):
         for name in args.estimators.split(","):
             q = ctx.Queue()
-            p = ctx.Process(target=_child, args=(name, preset, args.seed, args.duration, q))
+            p = ctx.Process(target=_child, args=(name, preset, args.seed, args.duration, params,
+                                                    q))
             p.start()
             p.join()
             if p.exitcode != 0 or q.empty():
                 print(f"{name} on {preset}: failed (exit code {p.exitcode})", file=sys.stderr)
                 continue
             rows.append(q.get())
-    print("| estimator | preset | resolution | frames | real-time factor | VO ms/frame "
+    print("| estimator | params | preset | resolution | frames | real-time factor | VO ms/frame "
           "| filter ms/frame | total ms/frame | ATE posyaw m | KITTI % |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         n = r["frames"]
-        print(f"| {r['name']} | {r['preset']} | {r['res']} | {n} | "
+        print(f"| {r['name']} | {label} | {r['preset']} | {r['res']} | {n} | "
               f"{r['duration'] / r['wall']:.1f}x | {1e3 * r['vo'] / n:.2f} | "
               f"{1e3 * r['filter'] / n:.2f} | {1e3 * r['wall'] / n:.2f} | "
               f"{r['ate']:.3f} | {r['kitti']:.2f} |")

@@ -47,15 +47,19 @@ def _loss_on(model, batch):
     return float(lf), float(lp)
 
 
-@pytest.mark.parametrize("loss", ["joint", "f2f"])
-def test_training_smoke_loss_decreases(short_seq, loss):
+@pytest.mark.parametrize(("loss", "optimizer"),
+                         [("joint", "rmsprop"), ("f2f", "rmsprop"), ("joint", "adam")])
+def test_training_smoke_loss_decreases(short_seq, loss, optimizer):
     torch.manual_seed(0)
     model = VINet(preset_config("tiny"))
     maker = PassMaker([short_seq], FrameCache(model.cfg.input_hw))
     batcher = LaneBatcher(maker, maker.lengths(), 2, 8, np.random.default_rng(0))
     probe = batcher.next_batch()
     f0, p0 = _loss_on(model, probe)
-    up = Updater(model, loss, JointSchedule(lr=2e-3))
+    up = Updater(model, loss, JointSchedule(lr=2e-3), optimizer=optimizer)
+    expected = torch.optim.Adam if optimizer == "adam" else torch.optim.RMSprop
+    opts = [o for o in (up.opt_pose, up.opt_f2f) if o is not None]
+    assert opts and all(isinstance(o, expected) for o in opts)
     state = model.initial_state(2)
     for i in range(20):
         state, _ = train_step(model, batcher.next_batch(), state, up, LossWeights(), "window",
@@ -174,6 +178,8 @@ def test_train_main_augmented_name_and_options(tmp_path):
     assert "rot=0" in card["data"]["augment"] and "dt=0" in card["data"]["augment"]
     with pytest.raises(ConfigError):
         TrainOptions(loss="bogus")
+    with pytest.raises(ConfigError, match="optimizer 'sgd'"):
+        TrainOptions(optimizer="sgd")
     with pytest.raises(ConfigError):
         TrainOptions(epochs=None, minutes=None)
     with pytest.raises(ConfigError):
