@@ -1,4 +1,4 @@
-"""Training VINet / VNet: stateful truncated BPTT with RMSProp, curves as CSV, checkpoints.
+"""Training VINet / VNet: stateful truncated BPTT (RMSProp or Adam), CSV curves, checkpoints.
 
 Library entry point of ``vio-bench train vinet|vnet``::
 
