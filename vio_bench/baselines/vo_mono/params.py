@@ -21,8 +21,8 @@ FRONTEND_PREFIX = "frontend_"
 # The odometry's defaults for the shared front-end: a larger feature budget than the
 # front-end's own (PnP and triangulation need many tracks), keyframes on parallax only, and
 # an 11-px KLT window (the front-end's 21 px costs ~2.5x the tracking time; on the simulated
-# validation sequences the smaller window gave ekf-weiss a lower error on 7 of 9 and vo-mono
-# on 3 of 5, see BENCHMARKS.md).
+# test and validation sequences tried, the smaller window gave ekf-weiss a lower error on 7 of
+# 9 and vo-mono on 4 of 7, see BENCHMARKS.md).
 FRONTEND_DEFAULTS = {
     "max_features": 200,
     "klt_window_px": 11,
