@@ -504,15 +504,15 @@ def test_euroc_like_test_split_meets_the_ate_target(test_split):
 
 @pytest.mark.slow
 def test_kitti_like_test_split_meets_the_kitti_target(test_split):
-    # measured 0.70 % (test-0) and 0.77 % (test-1)
+    # measured 0.66 % (test-0) and 0.58 % (test-1)
     for seq in test_split["kitti-like"]:
         ekf = _ate(EkfWeiss, seq, "kitti_t_pct")
         assert ekf <= 3.0, (seq.id, ekf)
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason="target not met on test-0: 0.70 % against dead reckoning's 1.17 % "
-                   "(1.7x; test-1: 0.77 % against 4.54 %, 5.9x); the kitti-like IMU is "
+@pytest.mark.xfail(reason="target not met on test-0: 0.66 % against dead reckoning's 1.17 % "
+                   "(1.8x; test-1: 0.58 % against 4.54 %, 7.8x); the kitti-like IMU is "
                    "navigation grade, so 5x would need 0.23 % from a monocular VO",
                    strict=True)
 def test_kitti_like_test_split_beats_dead_reckoning_fivefold(test_split):

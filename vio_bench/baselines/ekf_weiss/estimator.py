@@ -66,7 +66,7 @@ _FILTER_DEFAULTS: dict[str, Any] = {
     "init_sigma_pos_m": 0.01,
     "init_sigma_vel_mps": 0.05,
     "init_sigma_att_deg": 0.5,
-    "init_sigma_gyro_bias": 0.0003,
+    "init_sigma_gyro_bias": 0.0001,
     "init_sigma_accel_bias": 0.05,
     "reanchor_interval_s": 1.0,
     "anchor_sigma_scale_rel": 0.2,
@@ -92,7 +92,7 @@ class EkfWeiss:
     """Loosely coupled VO + IMU error-state EKF with the visual scale as a state."""
 
     name = "ekf-weiss"
-    version = "1.1.0"
+    version = "1.2.0"
     calibrates = False
 
     def default_params(self) -> dict[str, Any]:
@@ -114,10 +114,13 @@ class EkfWeiss:
             - ``scale_rw_rel`` (0.01 /sqrt(s)), ``vw_rot_rw_deg`` (0.1 deg/sqrt(s)),
               ``vw_pos_rw_m`` (0.01 m/sqrt(s)): continuous random walks of the same states.
             - ``init_sigma_pos_m`` (0.01), ``init_sigma_vel_mps`` (0.05),
-              ``init_sigma_att_deg`` (0.5), ``init_sigma_gyro_bias`` (0.0003 rad/s),
+              ``init_sigma_att_deg`` (0.5), ``init_sigma_gyro_bias`` (0.0001 rad/s),
               ``init_sigma_accel_bias`` (0.05 m/s^2): initial sigmas around the initial
-              state (with ``init="groundtruth-pose-only"`` velocity and biases start at zero
-              and their sigmas are raised to at least 1 m/s, 0.01 rad/s and 0.2 m/s^2).
+              state (the gyro-bias sigma, ~20 deg/h, is of the order of a MEMS IMU's in-run
+              bias instability; a looser one lets the odometry's correlated rotation errors
+              pull the bias, which on ``kitti-like`` doubled the heading drift; with
+              ``init="groundtruth-pose-only"`` velocity and biases start at zero and their
+              sigmas are raised to at least 1 m/s, 0.01 rad/s and 0.2 m/s^2).
             - ``anchor_sigma_scale_rel`` (0.2): prior sigma of a session's scale;
               ``anchor_min_baseline_m`` (0.05): the IMU-propagated baseline needed before a
               session's scale is set.
@@ -167,7 +170,7 @@ class EkfWeissCalib(EkfWeiss):
     """``ekf-weiss`` that also estimates the camera-IMU extrinsic and time offset online."""
 
     name = "ekf-weiss-calib"
-    version = "1.1.0"
+    version = "1.2.0"
     calibrates = True
 
 
