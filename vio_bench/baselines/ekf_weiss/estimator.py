@@ -85,6 +85,7 @@ _CALIB_DEFAULTS: dict[str, Any] = {
     "calib_rot_rw_deg": 0.0,
     "calib_trans_rw_m": 0.0,
     "calib_td_rw_ms": 0.0,
+    "init_sigma_gyro_bias": 0.0003,
 }
 
 
@@ -133,7 +134,10 @@ class EkfWeiss:
             - ``ekf-weiss-calib`` only: ``calib_sigma_rot_deg`` (10), ``calib_sigma_trans_m``
               (0.05), ``calib_sigma_td_ms`` (50): prior sigmas of the extrinsic rotation,
               translation and time offset; ``calib_rot_rw_deg``, ``calib_trans_rw_m``,
-              ``calib_td_rw_ms`` (0): their random walks per sqrt(s).
+              ``calib_td_rw_ms`` (0): their random walks per sqrt(s); the initial gyro-bias
+              sigma stays 0.0003 rad/s (with the extrinsic rotation free, 0.0001 raised the
+              reference run's ``euroc-like`` ATE at 5/10/15° from 0.20/0.22/0.25 to
+              0.23/0.30/0.41 m).
         """
         out = dict(_FILTER_DEFAULTS)
         if self.calibrates:
@@ -170,7 +174,7 @@ class EkfWeissCalib(EkfWeiss):
     """``ekf-weiss`` that also estimates the camera-IMU extrinsic and time offset online."""
 
     name = "ekf-weiss-calib"
-    version = "1.2.0"
+    version = "1.1.0"
     calibrates = True
 
 
