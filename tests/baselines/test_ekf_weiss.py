@@ -390,6 +390,8 @@ def test_params_are_documented_and_checked():
             assert key in EkfWeiss.default_params.__doc__, key
     with pytest.raises(ConfigError, match="unknown parameter"):
         EkfWeiss().run(None, {"no_such_param": 1})  # type: ignore[arg-type]
+    with pytest.raises(ConfigError, match="vo_sigma_pos_rel"):
+        EkfWeiss().run(None, {"vo_sigma_pos_rel": -0.1})  # type: ignore[arg-type]
 
 
 def test_real_euroc_segment_gives_a_pose_per_frame(euroc_v101):
@@ -490,29 +492,29 @@ def test_euroc_like_test_split_beats_dead_reckoning_fivefold(test_split):
 
     for seq in test_split["euroc-like"]:
         ekf, imu = _ate(EkfWeiss, seq), _ate(ImuOnly, seq)
-        # measured: 0.25 and 0.12 m
+        # measured: 0.26 and 0.14 m
         assert ekf * 5 <= imu, (seq.id, ekf, imu)
         assert ekf <= 0.6, (seq.id, ekf)
 
 
 @pytest.mark.slow
 def test_euroc_like_test_split_meets_the_ate_target(test_split):
-    # measured 0.25 m and 0.12 m (the first three val sequences: 0.15, 0.21, 0.24 m)
+    # measured 0.26 m and 0.14 m (the four val sequences: 0.16, 0.21, 0.25, 0.14 m)
     for seq in test_split["euroc-like"]:
         assert _ate(EkfWeiss, seq) <= 0.30, seq.id
 
 
 @pytest.mark.slow
 def test_kitti_like_test_split_meets_the_kitti_target(test_split):
-    # measured 0.66 % (test-0) and 0.58 % (test-1)
+    # measured 0.37 % (test-0) and 0.77 % (test-1)
     for seq in test_split["kitti-like"]:
         ekf = _ate(EkfWeiss, seq, "kitti_t_pct")
         assert ekf <= 3.0, (seq.id, ekf)
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason="target not met on test-0: 0.66 % against dead reckoning's 1.17 % "
-                   "(1.8x; test-1: 0.58 % against 4.54 %, 7.8x); the kitti-like IMU is "
+@pytest.mark.xfail(reason="target not met on test-0: 0.37 % against dead reckoning's 1.17 % "
+                   "(3.2x; test-1: 0.77 % against 4.54 %, 5.9x); the kitti-like IMU is "
                    "navigation grade, so 5x would need 0.23 % from a monocular VO",
                    strict=True)
 def test_kitti_like_test_split_beats_dead_reckoning_fivefold(test_split):
@@ -521,6 +523,19 @@ def test_kitti_like_test_split_beats_dead_reckoning_fivefold(test_split):
     for seq in test_split["kitti-like"]:
         ekf = _ate(EkfWeiss, seq, "kitti_t_pct")
         assert ekf * 5 <= _ate(ImuOnly, seq, "kitti_t_pct"), (seq.id, ekf)
+
+
+@pytest.mark.slow
+def test_kitti_like_heading_stays_near_the_gyros(test_split):
+    # the filter's heading should come from the gyro, not from the odometry's drifting
+    # rotation; measured 0.048 / 0.051 deg/100 m against dead reckoning's 0.057 / 0.029
+    # (with a fixed VO position sigma: 0.129 / 0.253)
+    from vio_bench.baselines.imu_only import ImuOnly
+
+    for seq in test_split["kitti-like"]:
+        ekf = _ate(EkfWeiss, seq, "kitti_r_deg_per_100m")
+        imu = _ate(ImuOnly, seq, "kitti_r_deg_per_100m")
+        assert ekf <= 2.0 * imu, (seq.id, ekf, imu)
 
 
 @pytest.mark.slow

@@ -55,6 +55,7 @@ _FILTER_DEFAULTS: dict[str, Any] = {
     "imu_noise_scale": 1.0,
     "vo_sigma_pos_m": 0.03,
     "vo_sigma_rot_deg": 0.5,
+    "vo_sigma_pos_rel": 0.05,
     "gate_chi2": 40.0,
     "max_consecutive_rejects": 10,
     "scale_rw_rel": 0.01,
@@ -93,7 +94,7 @@ class EkfWeiss:
     """Loosely coupled VO + IMU error-state EKF with the visual scale as a state."""
 
     name = "ekf-weiss"
-    version = "1.2.0"
+    version = "1.3.0"
     calibrates = False
 
     def default_params(self) -> dict[str, Any]:
@@ -105,6 +106,14 @@ class EkfWeiss:
             - ``imu_noise_scale`` (1.0): factor on the calibration's IMU noise sigmas.
             - ``vo_sigma_pos_m`` (0.03), ``vo_sigma_rot_deg`` (0.5): VO pose noise, metres
               (times the scale, in VO units) and degrees.
+            - ``vo_sigma_pos_rel`` (0.05): position noise growing with the distance moved
+              since the visual frame was anchored (added in quadrature to
+              ``vo_sigma_pos_m``): odometry errors grow with the distance, so a fixed sigma
+              would trust the 10 m a car drives in a second as much as a MAV's 1 m (0 turns
+              it off; on ``kitti-like`` validation and spare seeds it halved the heading
+              drift, 0.12 -> 0.06 deg/100 m, and lowered the KITTI error from 0.81 to 0.60 %
+              on average; unperturbed ``euroc-like`` ATE stayed within 1 %, at ``rot=10deg`` it rose
+              by 4 %).
             - ``gate_chi2`` (40): a pose whose squared Mahalanobis distance (6 dof) exceeds
               this is rejected; ``max_consecutive_rejects`` (10) rejections in a row restart
               the visual frame (and loosen the scale) at the current pose.
@@ -174,7 +183,7 @@ class EkfWeissCalib(EkfWeiss):
     """``ekf-weiss`` that also estimates the camera-IMU extrinsic and time offset online."""
 
     name = "ekf-weiss-calib"
-    version = "1.1.0"
+    version = "1.2.0"
     calibrates = True
 
 
@@ -185,6 +194,9 @@ class _Run:
         for key in ("vo_sigma_pos_m", "vo_sigma_rot_deg", "gate_chi2", "imu_noise_scale"):
             if not p[key] > 0:
                 raise ConfigError(f"{est.name}: parameter '{key}' must be > 0, got {p[key]}")
+        if not p["vo_sigma_pos_rel"] >= 0:
+            got = p["vo_sigma_pos_rel"]
+            raise ConfigError(f"{est.name}: parameter 'vo_sigma_pos_rel' must be >= 0, got {got}")
         self.est, self.seq, self.p = est, seq, p
         self.init = initialise(seq, p["init"])
         self.layout = StateLayout(calib=est.calibrates)
@@ -298,6 +310,9 @@ class _Run:
         p, ekf = self.p, self.ekf
         z_p, z_R = res.T_V_C[:3, 3], res.T_V_C[:3, :3]
         s_pos, s_rot = p["vo_sigma_pos_m"], np.radians(p["vo_sigma_rot_deg"])
+        if p["vo_sigma_pos_rel"] > 0 and self.anchored and res.session == self.session:
+            moved_m = float(np.linalg.norm(z_p - ekf.x.p_V_0)) / ekf.x.lam
+            s_pos = float(np.hypot(s_pos, p["vo_sigma_pos_rel"] * moved_m))
         if res.session != self.session:
             self.session = res.session
             self.anchored = False
