@@ -16,88 +16,25 @@ from typing import Any, ClassVar
 
 from vio_bench.core.errors import PerturbSpecError
 from vio_bench.perturb import syntax as sx
+from vio_bench.perturb.kinds_sensor import (
+    FocalError,
+    FrameDrop,
+    ImageNoise,
+    ImuNoiseScale,
+    PrincipalPointError,
+)
+from vio_bench.perturb.quantities import (
+    angle_deg,
+    bare,
+    check_options,
+    finite,
+    length_m,
+    split_range,
+    time_ns,
+    with_unit,
+)
 
 DEFAULT_MU = (0.0, 0.0, 1.0)
-MAX_TIME_NS = 10**15  # about 11.6 days; keeps every stamp inside int64
-
-
-def _finite(x: float, what: str) -> float:
-    x = float(x)
-    if not math.isfinite(x):
-        raise PerturbSpecError(f"{what} must be finite, got {x}")
-    return x
-
-
-def _quantity(text: str, units: Mapping[str, Any], what: str) -> tuple[Fraction, str]:
-    q = sx.split_quantity(text)
-    if q is None:
-        raise PerturbSpecError(f"{what} '{text}' is not a number with a unit")
-    number, unit = q
-    if unit not in units:
-        if not unit:
-            raise PerturbSpecError(f"{what} '{text}' needs a unit ({'|'.join(units)})")
-        raise PerturbSpecError(f"{what} '{text}' has unit '{unit}', expected {'|'.join(units)}")
-    return sx.exact(number), unit
-
-
-def angle_deg(text: str, what: str = "angle") -> float:
-    """``"10deg" -> 10.0``, ``"0.5rad" -> 28.64..``; a unit is required."""
-    x, unit = _quantity(text, {"deg": 1, "rad": 1}, what)
-    v = sx.to_float(x, what)
-    return v if unit == "deg" else math.degrees(v)
-
-
-def length_m(text: str, what: str = "distance") -> float:
-    """``"5cm" -> 0.05`` (correctly rounded); a unit among mm, cm, m is required."""
-    x, unit = _quantity(text, sx.M_PER_UNIT, what)
-    return sx.to_float(x * sx.M_PER_UNIT[unit], what)
-
-
-def time_ns(text: str, what: str = "time") -> int:
-    """``"0.1ms" -> 100000``; a unit among s, ms, us, ns is required; must be whole ns."""
-    x, unit = _quantity(text, sx.NS_PER_UNIT, what)
-    ns = x * sx.NS_PER_UNIT[unit]
-    if ns.denominator != 1:
-        raise PerturbSpecError(f"{what} '{text}' is not a whole number of nanoseconds")
-    if abs(ns) > MAX_TIME_NS:
-        raise PerturbSpecError(f"{what} '{text}' is beyond {MAX_TIME_NS // 10**9} s")
-    return int(ns)
-
-
-def bare(text: str, what: str) -> float:
-    """A plain number without unit."""
-    if not sx.is_number(text):
-        raise PerturbSpecError(f"{what} '{text}' must be a plain number (no unit)")
-    return sx.to_float(sx.exact(text), what)
-
-
-def with_unit(text: str, unit: str, what: str) -> float:
-    """A number followed by exactly ``unit`` (``"5px"``, ``"200ppm"``, ``"2%"`` as 2.0)."""
-    x, _ = _quantity(text, {unit: 1}, what)
-    return sx.to_float(x, what)
-
-
-def split_range(text: str, what: str) -> tuple[str, str]:
-    """``"0.5:2s" -> ("0.5s", "2s")``: a unit written only at the end applies to both ends."""
-    parts = text.split(":")
-    if len(parts) == 1:
-        return text, text
-    if len(parts) != 2:
-        raise PerturbSpecError(f"{what} range '{text}' must be LO:HI")
-    lo, hi = parts
-    q_lo, q_hi = sx.split_quantity(lo), sx.split_quantity(hi)
-    if q_lo is None or q_hi is None:
-        raise PerturbSpecError(f"{what} range '{text}' must be LO:HI with numbers")
-    if not q_lo[1]:
-        lo = q_lo[0] + q_hi[1]
-    return lo, hi
-
-
-def _options(options: Mapping[str, str], allowed: tuple[str, ...], key: str) -> None:
-    for name in options:
-        if name not in allowed:
-            expected = ", ".join(allowed) if allowed else "none"
-            raise PerturbSpecError(f"'{key}' has no option '{name}' (options: {expected})")
 
 
 @dataclass(frozen=True)
@@ -120,15 +57,15 @@ class RotationError:
     mu: tuple[float, float, float] | None = None
 
     def __post_init__(self) -> None:
-        a = _finite(self.angle_deg, "rot angle")
+        a = finite(self.angle_deg, "rot angle")
         if not 0.0 <= a <= 180.0:
             raise PerturbSpecError(f"rot angle must be within 0..180 deg, got {a}")
-        k = _finite(self.kappa, "kappa")
+        k = finite(self.kappa, "kappa")
         if k < 0:
             raise PerturbSpecError(f"kappa must be >= 0, got {k}")
         mu = None
         if k > 0:
-            mu = tuple(_finite(v, "mu") for v in (self.mu if self.mu is not None else DEFAULT_MU))
+            mu = tuple(finite(v, "mu") for v in (self.mu if self.mu is not None else DEFAULT_MU))
             if len(mu) != 3:
                 raise PerturbSpecError(f"mu must have 3 components, got {len(mu)}")
             n = math.sqrt(sum(v * v for v in mu))
@@ -142,7 +79,7 @@ class RotationError:
 
     @classmethod
     def from_text(cls, value: str | None, options: Mapping[str, str]) -> RotationError:
-        _options(options, ("kappa", "mu"), cls.KEY)
+        check_options(options, ("kappa", "mu"), cls.KEY)
         if value is None:
             raise PerturbSpecError("'rot' needs an angle, e.g. rot=10deg")
         kappa = bare(options["kappa"], "kappa") if "kappa" in options else 0.0
@@ -178,14 +115,14 @@ class TranslationError:
     length_m: float
 
     def __post_init__(self) -> None:
-        v = _finite(self.length_m, "trans")
+        v = finite(self.length_m, "trans")
         if v < 0:
             raise PerturbSpecError(f"trans must be >= 0, got {v} m")
         object.__setattr__(self, "length_m", v)
 
     @classmethod
     def from_text(cls, value: str | None, options: Mapping[str, str]) -> TranslationError:
-        _options(options, (), cls.KEY)
+        check_options(options, (), cls.KEY)
         if value is None:
             raise PerturbSpecError("'trans' needs a distance, e.g. trans=5cm")
         return cls(length_m(value, "trans distance"))
@@ -217,7 +154,7 @@ class TimeOffset:
 
     @classmethod
     def from_text(cls, value: str | None, options: Mapping[str, str]) -> TimeOffset:
-        _options(options, (), cls.KEY)
+        check_options(options, (), cls.KEY)
         if value is None:
             raise PerturbSpecError("'dt' needs a time, e.g. dt=5ms")
         return cls(time_ns(value, "dt"))
@@ -255,7 +192,7 @@ class Unsync:
         lo, hi = int(self.offset_lo_ns), int(self.offset_hi_ns)
         if not 0 <= lo <= hi:
             raise PerturbSpecError(f"unsync offset range must be 0 <= LO <= HI, got {lo}:{hi} ns")
-        dlo, dhi = _finite(self.drift_lo_ppm, "drift"), _finite(self.drift_hi_ppm, "drift")
+        dlo, dhi = finite(self.drift_lo_ppm, "drift"), finite(self.drift_hi_ppm, "drift")
         if not 0 <= dlo <= dhi <= 1e5:
             raise PerturbSpecError(
                 f"unsync drift range must be 0 <= LO <= HI <= 1e5 ppm, got {dlo}:{dhi}"
@@ -268,7 +205,7 @@ class Unsync:
 
     @classmethod
     def from_text(cls, value: str | None, options: Mapping[str, str]) -> Unsync:
-        _options(options, ("offset", "drift", "jitter"), cls.KEY)
+        check_options(options, ("offset", "drift", "jitter"), cls.KEY)
         if value is not None:
             raise PerturbSpecError(
                 "'unsync' takes no value; set its options, e.g. unsync:offset=1s"
@@ -299,172 +236,6 @@ class Unsync:
 
     def magnitude(self) -> float:
         return 1.0
-
-
-def _bounded(key: str, value: float, lo: float, hi: float, hi_open: bool = False) -> float:
-    v = _finite(value, key)
-    if v < lo or v > hi or (hi_open and v == hi):
-        bound = f"{lo} <= {key} {'<' if hi_open else '<='} {hi}"
-        raise PerturbSpecError(f"{key} must satisfy {bound}, got {v}")
-    return v
-
-
-@dataclass(frozen=True)
-class ImuNoiseScale:
-    """``imu-noise=FACTOR``: IMU white noise and bias random walk become FACTOR x nominal.
-
-    The data are assumed to carry the calibration's nominal noise already; independent noise
-    of density ``σ √(F² − 1)`` is added (variances add). On noiseless data (a simulator run
-    without IMU noise) the result therefore has ``√(F² − 1)`` x the nominal densities.
-
-    Attributes:
-        factor: total noise relative to the calibration's densities, ``>= 1``.
-    """
-
-    KEY: ClassVar[str] = "imu-noise"
-    HELP: ClassVar[str] = "imu-noise=FACTOR(>=1)"
-    factor: float
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "factor", _bounded("imu-noise", self.factor, 1.0, 1e4))
-
-    @classmethod
-    def from_text(cls, value: str | None, options: Mapping[str, str]) -> ImuNoiseScale:
-        _options(options, (), cls.KEY)
-        if value is None:
-            raise PerturbSpecError("'imu-noise' needs a factor, e.g. imu-noise=2")
-        return cls(bare(value, "imu-noise factor"))
-
-    def canonical(self) -> str:
-        return f"imu-noise={sx.fmt_number(self.factor)}"
-
-    def magnitude(self) -> float:
-        return self.factor
-
-
-@dataclass(frozen=True)
-class FrameDrop:
-    """``frame-drop=FRACTION``: that fraction of the camera frames is dropped (never the first).
-
-    Attributes:
-        fraction: ``[0, 1)``.
-    """
-
-    KEY: ClassVar[str] = "frame-drop"
-    HELP: ClassVar[str] = "frame-drop=FRACTION(0..1)"
-    fraction: float
-
-    def __post_init__(self) -> None:
-        v = _bounded("frame-drop", self.fraction, 0.0, 1.0, hi_open=True)
-        object.__setattr__(self, "fraction", v)
-
-    @classmethod
-    def from_text(cls, value: str | None, options: Mapping[str, str]) -> FrameDrop:
-        _options(options, (), cls.KEY)
-        if value is None:
-            raise PerturbSpecError("'frame-drop' needs a fraction, e.g. frame-drop=0.1")
-        return cls(bare(value, "frame-drop fraction"))
-
-    def canonical(self) -> str:
-        return f"frame-drop={sx.fmt_number(self.fraction)}"
-
-    def magnitude(self) -> float:
-        return self.fraction
-
-
-@dataclass(frozen=True)
-class FocalError:
-    """``focal=PERCENT%``: the true focal lengths are ``(1 + percent/100)`` x the calibration's.
-
-    Attributes:
-        percent: signed relative error in percent (``focal=2%`` -> 2.0), ``-50 < percent < 50``.
-    """
-
-    KEY: ClassVar[str] = "focal"
-    HELP: ClassVar[str] = "focal=PERCENT%"
-    percent: float
-
-    def __post_init__(self) -> None:
-        v = _bounded("focal", self.percent, -50.0, 50.0, hi_open=True)
-        if v == -50.0:
-            raise PerturbSpecError("focal must be > -50%")
-        object.__setattr__(self, "percent", v)
-
-    @property
-    def scale(self) -> float:
-        """True over told focal length."""
-        return 1.0 + self.percent / 100.0
-
-    @classmethod
-    def from_text(cls, value: str | None, options: Mapping[str, str]) -> FocalError:
-        _options(options, (), cls.KEY)
-        if value is None:
-            raise PerturbSpecError("'focal' needs a percentage, e.g. focal=2%")
-        return cls(with_unit(value, "%", "focal"))
-
-    def canonical(self) -> str:
-        return f"focal={sx.fmt_number(self.percent)}%"
-
-    def magnitude(self) -> float:
-        return self.percent
-
-
-@dataclass(frozen=True)
-class PrincipalPointError:
-    """``pp=PIXELSpx``: the true principal point is ``shift_px`` away (uniform direction).
-
-    Attributes:
-        shift_px: displacement length in pixels, ``>= 0``.
-    """
-
-    KEY: ClassVar[str] = "pp"
-    HELP: ClassVar[str] = "pp=PIXELSpx"
-    shift_px: float
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "shift_px", _bounded("pp", self.shift_px, 0.0, 1e4))
-
-    @classmethod
-    def from_text(cls, value: str | None, options: Mapping[str, str]) -> PrincipalPointError:
-        _options(options, (), cls.KEY)
-        if value is None:
-            raise PerturbSpecError("'pp' needs a shift, e.g. pp=5px")
-        return cls(with_unit(value, "px", "pp shift"))
-
-    def canonical(self) -> str:
-        return f"pp={sx.fmt_number(self.shift_px)}px"
-
-    def magnitude(self) -> float:
-        return self.shift_px
-
-
-@dataclass(frozen=True)
-class ImageNoise:
-    """``image-noise=SIGMA``: additive Gaussian noise on the images, in 8-bit grey levels.
-
-    Attributes:
-        sigma: standard deviation in grey levels (0..255 scale), ``>= 0``.
-    """
-
-    KEY: ClassVar[str] = "image-noise"
-    HELP: ClassVar[str] = "image-noise=SIGMA(grey levels)"
-    sigma: float
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "sigma", _bounded("image-noise", self.sigma, 0.0, 255.0))
-
-    @classmethod
-    def from_text(cls, value: str | None, options: Mapping[str, str]) -> ImageNoise:
-        _options(options, (), cls.KEY)
-        if value is None:
-            raise PerturbSpecError("'image-noise' needs a sigma, e.g. image-noise=5")
-        return cls(bare(value, "image-noise sigma"))
-
-    def canonical(self) -> str:
-        return f"image-noise={sx.fmt_number(self.sigma)}"
-
-    def magnitude(self) -> float:
-        return self.sigma
 
 
 Kind = (RotationError | TranslationError | TimeOffset | Unsync | ImuNoiseScale | FrameDrop
