@@ -97,6 +97,9 @@ def run(
         help="Divergence: failed when ate_posyaw > max(F x path length, --diverge-floor).")]
     = 0.1,
     diverge_floor: Annotated[float, typer.Option(help="Divergence floor in metres.")] = 10.0,
+    frame_cache: Annotated[bool, typer.Option(
+        help="Render each simulated sequence's frames once into the on-disk cache before the "
+        "jobs run (instead of in every job).")] = True,
     verbose: Annotated[bool, typer.Option("--verbose", "-v", help="Log more.")] = False,
 ) -> None:
     """Run estimators x sequences x perturbations x seeds into the results store."""
@@ -113,7 +116,7 @@ def run(
                 perturb=perturb, sweeps=sweep or [], seeds=seed_arg, params=param or [],
                 results=results, jobs=jobs, executor=executor, timeout_s=timeout,
                 rerun_failed=rerun_failed, divergence_fraction=diverge_fraction,
-                divergence_floor_m=diverge_floor, progress=printer,
+                divergence_floor_m=diverge_floor, frame_cache=frame_cache, progress=printer,
             )
         except KeyboardInterrupt:
             printer.close()

@@ -54,7 +54,12 @@ class Estimator(Protocol):
 
 @runtime_checkable
 class Dataset(Protocol):
-    """A source of sequences, e.g. the synthetic test split or an EuRoC folder."""
+    """A source of sequences, e.g. the synthetic test split or an EuRoC folder.
+
+    Optional: ``prepare(name) -> bool``, called by the runner once per sequence before a sweep
+    runs several jobs on it (the simulator renders its frames into a cache there); datasets
+    without it are read by each job as usual.
+    """
 
     name: str
 

@@ -173,6 +173,17 @@ class FrameReader(Unseeded):
         return Estimate(Trajectory(stamps[keep], poses.p, poses.q_xyzw))
 
 
+class PixelSum(Unseeded):
+    """Returns the ground truth and a checksum of every pixel it read (extras)."""
+
+    name = "pixel-sum"
+
+    def run(self, seq: Sequence, params: dict[str, Any]) -> Estimate:
+        total = sum(int(seq.camera.frame(k).sum(dtype=np.int64)) for k in range(len(seq.camera)))
+        est = super().run(seq, params)
+        return Estimate(est.trajectory, extras={"pixel_sum": total, "n_frames": len(seq.camera)})
+
+
 class Raiser(Unseeded):
     name = "raiser"
 

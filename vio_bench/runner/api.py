@@ -168,6 +168,7 @@ def run_sweep(
     rerun_failed: bool = False,
     divergence_fraction: float = DIVERGENCE_FRACTION,
     divergence_floor_m: float = DIVERGENCE_FLOOR_M,
+    frame_cache: bool = True,
     estimator_registry: Any = None,
     dataset_registry: Any = None,
     progress: Callable[[SweepEvent], None] | None = None,
@@ -189,6 +190,9 @@ def run_sweep(
         rerun_failed: run jobs again whose stored row is ``failed``.
         divergence_fraction, divergence_floor_m: a finished job fails as diverged when
             ``ate_posyaw > max(divergence_fraction * path_length, divergence_floor_m)``.
+        frame_cache: before running, let the dataset prepare every sequence that two or more
+            jobs will read (:func:`prepare_sequences`; the simulator renders its frames once
+            into the on-disk cache).
         estimator_registry, dataset_registry: registries to use instead of the installed
             plugins; their factories must be importable module-level callables.
         progress: called with a :class:`SweepEvent` before running and after each job.
@@ -227,6 +231,8 @@ def run_sweep(
 
     n_done = n_failed = 0
     failures: list[tuple[str, str]] = []
+    if todo and frame_cache:
+        prepare_sequences(dataset, todo, dataset_registry)
     if todo:
         ex = make_executor(executor, jobs, store.folder / "dask-scratch")
         try:
@@ -255,6 +261,40 @@ def run_sweep(
                            failures, [j.job_id for j in grid])
     store.end_run(run_id, {"n_done": n_done, "n_failed": n_failed, "n_skipped": n_skipped})
     return summary
+
+
+def prepare_sequences(dataset: str, todo: Sequence[JobSpec], dataset_registry: Any = None,
+                      min_jobs: int = 2) -> list[str]:
+    """Call the dataset's optional ``prepare(name)`` for each sequence at least ``min_jobs``
+    of ``todo`` read; returns the names it prepared. A sequence that fails to prepare is
+    left to its jobs, which then fail with the reason in their rows."""
+    from collections import Counter
+
+    from vio_bench import registry
+
+    counts = Counter(j.sequence for j in todo)
+    wanted = [name for name, n in counts.items() if n >= min_jobs]
+    if not wanted:
+        return []
+    try:
+        ds = (dataset_registry or registry.default_datasets()).open(dataset)
+    except Exception as exc:  # the jobs report it, one row each
+        log.warning("cannot open dataset %s to prepare it: %s", dataset, exc)
+        return []
+    prepare = getattr(ds, "prepare", None)
+    if not callable(prepare):
+        return []
+    done = []
+    for name in wanted:
+        try:
+            if prepare(name):
+                done.append(name)
+        except Exception as exc:
+            log.warning("could not prepare %s/%s: %s", dataset, name, exc)
+    if done:
+        log.info("prepared %d sequence(s) of %s for %d job(s)", len(done), dataset,
+                 sum(counts[n] for n in done))
+    return done
 
 
 def _store_outcome(

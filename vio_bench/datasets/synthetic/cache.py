@@ -17,8 +17,9 @@ import json
 import logging
 import os
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 import numpy as np
 
@@ -83,25 +84,38 @@ def load(key: str, params: dict[str, Any]) -> dict[str, np.ndarray] | None:
         return None
 
 
-def store(key: str, params: dict[str, Any], arrays: dict[str, np.ndarray]) -> Path | None:
-    """Write ``arrays`` under ``key`` atomically; returns the path, or ``None`` if the cache
-    folder is not writable (the sequence is then simply not cached)."""
-    path = path_for(key)
+def atomic_write(path: Path, write: Callable[[BinaryIO], None], what: str) -> Path | None:
+    """Write a file through ``write(f)`` under a temporary name beside ``path`` and rename it
+    into place (readers see nothing or a whole file); ``None`` with a warning when the folder
+    or the file cannot be written (``what`` names it in the warning)."""
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{key}.", suffix=".tmp")
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".tmp")
     except OSError as exc:
-        log.warning("cannot write the simulator cache in %s: %s", path.parent, exc)
+        log.warning("cannot write the %s in %s: %s", what, path.parent, exc)
         return None
     try:
-        meta = json.dumps(
-            {"format": FORMAT_VERSION, "code": code_fingerprint(), "params": params},
-            sort_keys=True,
-        )
         with os.fdopen(fd, "wb") as f:
-            np.savez(f, **arrays, **{_META: np.array(meta)})
+            write(f)
         os.replace(tmp, path)
+    except OSError as exc:
+        Path(tmp).unlink(missing_ok=True)
+        log.warning("cannot write the %s %s: %s", what, path, exc)
+        return None
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
     return path
+
+
+def store(key: str, params: dict[str, Any], arrays: dict[str, np.ndarray]) -> Path | None:
+    """Write ``arrays`` under ``key`` atomically; returns the path, or ``None`` if the cache
+    folder is not writable (the sequence is then simply not cached)."""
+    meta = json.dumps(
+        {"format": FORMAT_VERSION, "code": code_fingerprint(), "params": params},
+        sort_keys=True,
+    )
+    return atomic_write(
+        path_for(key), lambda f: np.savez(f, **arrays, **{_META: np.array(meta)}),
+        "simulator cache",
+    )

@@ -156,6 +156,15 @@ class SyntheticDataset:
             image_noise_std=o.image_noise_std, distortion=o.distortion,
         )
 
+    def prepare(self, name: str) -> bool:
+        """Render sequence ``name``'s frames once into the on-disk frame cache, so that the
+        jobs of a sweep map them instead of each rendering them again; False when the cache
+        cannot be written."""
+        from vio_bench.datasets.synthetic.frames import RenderedFrames
+
+        loader = self.load(name).camera.loader
+        return isinstance(loader, RenderedFrames) and loader.prepare_cache()
+
 
 def open_dataset(arg: str | None = None) -> SyntheticDataset:
     """Dataset-plugin factory (entry point ``synthetic``): ``arg`` as in the module docstring."""

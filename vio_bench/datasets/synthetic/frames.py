@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import functools
 from collections import OrderedDict
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -11,6 +12,7 @@ import numpy as np
 from vio_bench.core.errors import ConfigError
 from vio_bench.core.trajectory import Trajectory
 from vio_bench.core.types import Calibration, CameraStream, PinholeCamera, Sequence
+from vio_bench.datasets.synthetic import frame_cache
 from vio_bench.datasets.synthetic.presets import get_preset
 from vio_bench.datasets.synthetic.render import Renderer
 from vio_bench.datasets.synthetic.room import build_room
@@ -32,7 +34,7 @@ class RenderedFrames:
     """Frame loader that renders frame ``k`` when asked (``CameraStream.loader``).
 
     Picklable: a world given as ``(preset, seed)`` is rebuilt in the receiving process, and
-    the renderer and the small frame memo are not pickled.
+    the renderer, the small frame memo and the mapped frame cache are not pickled.
 
     Args:
         world: a :class:`World`, or ``(preset, seed)`` naming a preset's world.
@@ -40,6 +42,9 @@ class RenderedFrames:
         T_W_C: ``(M, 4, 4)`` camera pose of each frame at its exposure time.
         image_noise_std: std of additive Gaussian pixel noise, grey levels (0: none).
         noise_words: seed words of the pixel noise (frame ``k`` uses ``(*noise_words, k)``).
+        cache_path: where :meth:`prepare_cache` keeps every frame rendered once
+            (:mod:`.frame_cache`); frames are read from there when the file exists. ``None``:
+            always render.
     """
 
     def __init__(
@@ -49,6 +54,7 @@ class RenderedFrames:
         T_W_C: np.ndarray,
         image_noise_std: float = 0.0,
         noise_words: tuple = (),
+        cache_path: Path | None = None,
     ) -> None:
         self._world = world
         self.camera = camera
@@ -56,13 +62,18 @@ class RenderedFrames:
         self.T_W_C.setflags(write=False)
         self.image_noise_std = float(image_noise_std)
         self.noise_words = tuple(noise_words)
+        self.cache_path = cache_path
         self._renderer: Renderer | None = None
         self._memo: OrderedDict[int, np.ndarray] = OrderedDict()
+        self._cached: np.ndarray | None = None
+        self._cache_checked = False
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
         state["_renderer"] = None
         state["_memo"] = OrderedDict()
+        state["_cached"] = None
+        state["_cache_checked"] = False
         return state
 
     def __len__(self) -> int:
@@ -79,17 +90,51 @@ class RenderedFrames:
             self._renderer = Renderer(self.world, self.camera)
         return self._renderer
 
-    def __call__(self, k: int) -> np.ndarray:
-        """``(H, W) uint8`` image of frame ``k`` (read-only; the last few are memoised)."""
-        k = int(k)
-        if k in self._memo:
-            self._memo.move_to_end(k)
-            return self._memo[k]
+    def _shape(self) -> tuple[int, int, int]:
+        return (len(self), int(self.camera.height), int(self.camera.width))
+
+    def _cache(self) -> np.ndarray | None:
+        """The mapped frame cache, if there is one (looked for once per process)."""
+        if not self._cache_checked and self.cache_path is not None:
+            self._cache_checked = True
+            self._cached = frame_cache.open_frames(Path(self.cache_path), self._shape())
+        return self._cached
+
+    def _render(self, k: int) -> np.ndarray:
         img = self.renderer.render(self.T_W_C[k])
         if self.image_noise_std > 0:
             rng = rng_for("image-noise", *self.noise_words, k)
             noisy = img + rng.normal(0.0, self.image_noise_std, img.shape)
             img = np.clip(np.rint(noisy), 0, 255).astype(np.uint8)
+        return img
+
+    def prepare_cache(self) -> bool:
+        """Render every frame once into :attr:`cache_path` (unless it is there already), so
+        that every later reader of this sequence, in any process, maps it instead of
+        rendering; False when there is no cache path or it cannot be written."""
+        if self.cache_path is None:
+            return False
+        self._cache_checked = False
+        if self._cache() is not None:
+            return True
+        frames = np.empty(self._shape(), dtype=np.uint8)
+        for k in range(len(self)):
+            frames[k] = self._render(k)
+        if frame_cache.write(Path(self.cache_path), frames) is None:
+            return False
+        self._cache_checked = False
+        return self._cache() is not None
+
+    def __call__(self, k: int) -> np.ndarray:
+        """``(H, W) uint8`` image of frame ``k`` (read-only; the last few are memoised)."""
+        k = int(k)
+        cached = self._cache()
+        if cached is not None:
+            return np.asarray(cached[k])
+        if k in self._memo:
+            self._memo.move_to_end(k)
+            return self._memo[k]
+        img = self._render(k)
         img.setflags(write=False)
         self._memo[k] = img
         if len(self._memo) > 4:

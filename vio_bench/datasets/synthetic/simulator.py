@@ -24,7 +24,7 @@ from vio_bench.core import se3, so3
 from vio_bench.core.errors import ConfigError
 from vio_bench.core.trajectory import Trajectory
 from vio_bench.core.types import CameraStream, GroundTruth, ImuSeries, Sequence
-from vio_bench.datasets.synthetic import cache
+from vio_bench.datasets.synthetic import cache, frame_cache
 from vio_bench.datasets.synthetic.frames import RenderedFrames, frames_of, preset_world
 from vio_bench.datasets.synthetic.imu import SensorTruth, ideal_imu, imu_errors, measure
 from vio_bench.datasets.synthetic.motion import car_trajectory, mav_trajectory
@@ -190,7 +190,7 @@ def simulate(
         arrays["gt_v"], arrays["gt_bg"], arrays["gt_ba"],
     )
     frames = RenderedFrames((p.name, seed), calib.camera, arrays["cam_T_W_C"],
-                            image_noise_std, (p.name, seed))
+                            image_noise_std, (p.name, seed), frame_cache.path_for(key))
     camera = CameraStream(arrays["cam_t_ns"], frames, calib.camera.width, calib.camera.height)
     meta: dict[str, Any] = {
         "dataset": "synthetic",
