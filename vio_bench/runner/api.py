@@ -192,7 +192,7 @@ def run_sweep(
             ``ate_posyaw > max(divergence_fraction * path_length, divergence_floor_m)``.
         frame_cache: before running, let the dataset prepare every sequence that two or more
             jobs will read (:func:`prepare_sequences`; the simulator renders its frames once
-            into the on-disk cache).
+            into the on-disk cache); not with a remote ``dask://`` scheduler.
         estimator_registry, dataset_registry: registries to use instead of the installed
             plugins; their factories must be importable module-level callables.
         progress: called with a :class:`SweepEvent` before running and after each job.
@@ -231,7 +231,8 @@ def run_sweep(
 
     n_done = n_failed = 0
     failures: list[tuple[str, str]] = []
-    if todo and frame_cache:
+    # (the workers of a remote cluster have their own disks)
+    if todo and frame_cache and not executor.startswith("dask://"):
         prepare_sequences(dataset, todo, dataset_registry)
     if todo:
         ex = make_executor(executor, jobs, store.folder / "dask-scratch")
