@@ -37,7 +37,8 @@ class Estimator(Protocol):
     ``seq.initial_state()`` unless a parameter says otherwise, and return one pose per camera
     frame it processed (stamps in the IMU clock). It may raise
     :class:`~vio_bench.core.errors.EstimatorFailure` with a reason; anything else it raises is
-    also recorded as a failure by the harness.
+    also recorded as a failure by the harness. Optional: ``reads_images = False`` for one that
+    never looks at the frames (the runner then prepares no frame cache for it).
     """
 
     name: str

@@ -145,6 +145,7 @@ class Unseeded:
 
     name = "unseeded"
     version = "0.1"
+    reads_images = False
 
     def default_params(self) -> dict[str, Any]:
         return {"marker_dir": ""}
@@ -161,6 +162,7 @@ class FrameReader(Unseeded):
     of that moment at the frame's stamp: like a vision-only method, it sees time offsets."""
 
     name = "frame-reader"
+    reads_images = True
 
     def run(self, seq: Sequence, params: dict[str, Any]) -> Estimate:
         _mark(self.name, seq, params)
@@ -177,6 +179,7 @@ class PixelSum(Unseeded):
     """Returns the ground truth and a checksum of every pixel it read (extras)."""
 
     name = "pixel-sum"
+    reads_images = True
 
     def run(self, seq: Sequence, params: dict[str, Any]) -> Estimate:
         total = sum(int(seq.camera.frame(k).sum(dtype=np.int64)) for k in range(len(seq.camera)))

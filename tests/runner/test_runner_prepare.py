@@ -11,7 +11,8 @@ from vio_bench.runner import ResultsStore, run_sweep
 SPEC = "synthetic:euroc-like,duration=1.5,resolution=64x48"
 
 
-def _sweep(tmp_path, monkeypatch, name: str, **kw):
+def _sweep(tmp_path, monkeypatch, name: str, estimators=("pixel-sum", "unseeded"), **kw):
+    kw.setdefault("seeds", 2)  # two jobs per sequence read its frames
     cache = tmp_path / f"cache-{name}"
     monkeypatch.setenv("VIO_BENCH_CACHE_DIR", str(cache))
     est = doubles.estimators("unseeded")
@@ -19,10 +20,10 @@ def _sweep(tmp_path, monkeypatch, name: str, **kw):
     ds = DatasetRegistry()
     ds.register("synthetic", open_dataset, "tests")
     summary = run_sweep(dataset=SPEC, sequences=["test-0", "test-1"],
-                        estimators=["pixel-sum", "unseeded"], results=tmp_path / name,
+                        estimators=list(estimators), results=tmp_path / name,
                         jobs=2, timeout_s=300, estimator_registry=est, dataset_registry=ds,
                         **kw)
-    assert summary.n_done == 4, summary.failures
+    assert summary.n_done == summary.n_jobs, summary.failures
     rows = ResultsStore(tmp_path / name).rows()
     sums = {r["sequence"]: r["extras"]["pixel_sum"] for r in rows
             if r["estimator"] == "pixel-sum"}
@@ -37,3 +38,8 @@ def test_sweep_renders_each_simulated_sequence_once_and_jobs_read_the_same_pixel
     none, rendered = _sweep(tmp_path, monkeypatch, "rendered", frame_cache=False)
     assert none == []
     assert cached == rendered and len(set(cached.values())) == 2
+
+
+def test_no_frames_are_prepared_for_estimators_that_never_read_them(tmp_path, monkeypatch):
+    files, _ = _sweep(tmp_path, monkeypatch, "blind", estimators=("unseeded",))
+    assert files == []

@@ -36,6 +36,7 @@ class ImuOnly:
 
     name = "imu-only"
     version = "1.0.0"
+    reads_images = False  # the runner need not prepare frames for it
     #: A floor row: dead reckoning drifts by design, so the harness reports its error instead of
     #: turning it into a divergence failure (it still fails on NaN or ``max_position_m``).
     divergence_check = False

@@ -23,6 +23,7 @@ class ZeroMotion:
 
     name = "zero-motion"
     version = "1.0.0"
+    reads_images = False  # the runner need not prepare frames for it
     #: A floor row: its error is the size of the motion, so the harness's divergence rule
     #: (ATE above a share of the path length) does not turn it into a failure.
     divergence_check = False

@@ -233,7 +233,9 @@ def run_sweep(
     failures: list[tuple[str, str]] = []
     # (the workers of a remote cluster have their own disks)
     if todo and frame_cache and not executor.startswith("dask://"):
-        prepare_sequences(dataset, todo, dataset_registry)
+        readers = _image_readers({j.estimator for j in todo}, estimator_registry)
+        prepare_sequences(dataset, [j for j in todo if j.estimator in readers],
+                          dataset_registry)
     if todo:
         ex = make_executor(executor, jobs, store.folder / "dask-scratch")
         try:
@@ -262,6 +264,22 @@ def run_sweep(
                            failures, [j.job_id for j in grid])
     store.end_run(run_id, {"n_done": n_done, "n_failed": n_failed, "n_skipped": n_skipped})
     return summary
+
+
+def _image_readers(names: set[str], estimator_registry: Any = None) -> set[str]:
+    """The estimators among ``names`` that may read frames (all but ``reads_images = False``)."""
+    from vio_bench import registry
+
+    reg = estimator_registry or registry.default_estimators()
+    out = set()
+    for name in names:
+        try:
+            reads = getattr(reg.create(name), "reads_images", True)
+        except Exception:  # its jobs report why; assume it reads
+            reads = True
+        if reads:
+            out.add(name)
+    return out
 
 
 def prepare_sequences(dataset: str, todo: Sequence[JobSpec], dataset_registry: Any = None,

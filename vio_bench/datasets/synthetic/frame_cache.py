@@ -1,10 +1,11 @@
 """On-disk cache of rendered frames, so that a sweep renders each sequence once.
 
 A sweep runs many jobs on the same simulated sequence (every estimator, perturbation and
-seed), and each job would otherwise render all of its frames again (about a third of a
-learned job's time). :func:`write` renders every frame of a stream once into
-``<cache root>/frames/<key>.npy`` (an ``(M, H, W) uint8`` array, written to a temporary name and
-renamed into place, like the sequence cache); :func:`open_frames` memory-maps it read-only.
+seed), and each job would otherwise render all of its frames again (about a third of an
+``ekf-weiss`` job's time). :meth:`~.frames.RenderedFrames.prepare_cache` renders every frame
+of a stream once and :func:`write` stores them in ``<cache root>/frames/<key>.npy`` (an
+``(M, H, W) uint8`` array, written to a temporary name and renamed into place, like the
+sequence cache); :func:`open_frames` memory-maps it read-only.
 The key covers the sequence's own cache key (preset, seed, duration, resolution, distortion,
 pixel noise) and the source of every module that shapes the pixels, so a changed renderer
 never reads stale frames. The files are a pure cache: deleting ``frames/`` is always safe.
