@@ -111,7 +111,7 @@ class EkfWeiss:
               ``vo_sigma_pos_m``): odometry errors grow with the distance, so a fixed sigma
               would trust the 10 m a car drives in a second as much as a MAV's 1 m (0 turns
               it off; on ``kitti-like`` validation and spare seeds it halved the heading
-              drift, 0.12 -> 0.06 deg/100 m, and lowered the KITTI error from 0.81 to 0.60 %
+              drift, 0.13 -> 0.06 deg/100 m, and lowered the KITTI error from 0.81 to 0.60 %
               on average; unperturbed ``euroc-like`` ATE stayed within 1 %, at ``rot=10deg`` it rose
               by 4 %).
             - ``gate_chi2`` (40): a pose whose squared Mahalanobis distance (6 dof) exceeds
