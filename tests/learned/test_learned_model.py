@@ -192,3 +192,83 @@ def test_all_parameters_precede_the_composition_layer():
     m = _model("tiny")
     assert len(m.pre_composition_parameters()) == len(list(m.parameters()))
     assert not list(m.composition.parameters())
+
+
+def _aligned_model(weight_std=0.3, bias=(0.0, 0.0, 0.0)):
+    """A tiny model with the gravity alignment and a non-zero alignment head."""
+    m = _model("tiny", gyro_align="gravity")
+    with torch.no_grad():
+        torch.nn.init.normal_(m.align_head.weight, std=weight_std / m.cfg.align_gain)
+        m.align_head.bias.copy_(torch.tensor(bias) / m.cfg.align_gain)
+    return m
+
+
+def test_gyro_align_starts_as_no_alignment():
+    plain = _model("tiny")
+    aligned = VINet(plain.cfg.with_(gyro_align="gravity")).eval()
+    missing, unexpected = aligned.load_state_dict(plain.state_dict(), strict=False)
+    assert sorted(missing) == ["align_head.bias", "align_head.weight"] and not unexpected
+    images, imu, imu_len, gyro = _inputs(plain.cfg, B=2, T=4)
+    with torch.no_grad():
+        a, _ = plain(images, imu, imu_len, gyro)
+        b, s = aligned(images, imu, imu_len, gyro)
+    torch.testing.assert_close(b.xi, a.xi)
+    assert a.align is None and torch.count_nonzero(b.align) == 0
+    torch.testing.assert_close(s.accel_sum, imu[..., 3:].sum((1, 2)).double())
+
+
+def test_gyro_align_rotates_the_prior_into_the_body_frame():
+    from vio_bench.learned import geometry as lie
+
+    r0 = torch.tensor([0.1, -0.2, 0.05])
+    aligned = _aligned_model(weight_std=0.0, bias=tuple(r0.tolist()))
+    plain = VINet(aligned.cfg.with_(gyro_align="none")).eval()
+    plain.load_state_dict(aligned.state_dict(), strict=False)
+    images, imu, imu_len, gyro = _inputs(plain.cfg, B=1, T=3)
+    with torch.no_grad():
+        a, _ = aligned(images, imu, imu_len, gyro)
+        b, _ = plain(images, imu, imu_len, gyro @ lie.so3_exp(r0).T)
+    torch.testing.assert_close(a.align[0], r0.expand(3, 3))
+    torch.testing.assert_close(a.xi, b.xi)
+
+
+def test_gyro_align_follows_the_accelerometer_mean_causally():
+    m = _aligned_model()
+    images, imu, imu_len, gyro = _inputs(m.cfg, B=1, T=6)
+    k = 3
+    with torch.no_grad():
+        a, _ = m(images, imu, imu_len, gyro)
+        imu2 = imu.clone()
+        imu2[:, k + 1 :, :, 3:] = torch.tensor([0.0, 9.81, 0.0])  # gravity moves to y later
+        b, _ = m(images, imu2, imu_len, gyro)
+    assert torch.equal(a.align[:, : k + 1], b.align[:, : k + 1])
+    assert torch.equal(a.xi[:, : k + 1], b.xi[:, : k + 1])
+    assert not torch.allclose(a.align[:, k + 1 :], b.align[:, k + 1 :])
+
+
+def test_gyro_align_state_carried_and_reset():
+    m = _aligned_model()
+    images, imu, imu_len, gyro = _inputs(m.cfg, B=2, T=6)
+    with torch.no_grad():
+        whole, _ = m(images, imu, imu_len, gyro)
+        first, s = m(images[:, :4], imu[:, :3], imu_len[:, :3], gyro[:, :3])
+        second, _ = m(images[:, 3:], imu[:, 3:], imu_len[:, 3:], gyro[:, 3:], state=s)
+    torch.testing.assert_close(torch.cat([first.align, second.align], 1), whole.align)
+    torch.testing.assert_close(torch.cat([first.xi, second.xi], 1), whole.xi)
+    r = s.detach().reset(torch.tensor([True, False]))
+    assert torch.count_nonzero(r.accel_sum[0]) == 0
+    assert torch.equal(r.accel_sum[1], s.accel_sum[1])
+
+
+def test_gyro_align_config_validation():
+    with pytest.raises(ConfigError, match="gyro_residual"):
+        preset_config("tiny", gyro_residual=False, gyro_align="gravity")
+    with pytest.raises(ConfigError, match="gyro_align"):
+        preset_config("tiny", gyro_align="magnetic")
+    with pytest.raises(ConfigError, match="align_gain"):
+        preset_config("tiny", gyro_align="gravity", align_gain=0.0)
+    cfg = preset_config("small", gyro_align="gravity")
+    assert ModelConfig.from_dict(cfg.to_dict()) == cfg
+    old = {k: v for k, v in preset_config("small").to_dict().items()
+           if k not in ("gyro_align", "align_gain")}
+    assert ModelConfig.from_dict(old).gyro_align == "none"  # cards written before the option

@@ -154,6 +154,17 @@ def test_train_main_continues_from_a_whole_checkpoint(tmp_path):
                    init_weights=str(first.checkpoint), **small)
     with pytest.raises(ConfigError, match="not both"):
         TrainOptions(init_encoder="a.pt", init_weights="b.pt")
+    # a model that only adds the gyro alignment head starts from the plain one's weights
+    third = train_main("vinet", out=tmp_path / "d", epochs=1, lr=1e-12,
+                       init_weights=str(first.last_checkpoint),
+                       model_options={"gyro_align": "gravity"}, **small)
+    rows_d = list(csv.DictReader(open(third.curves)))
+    assert float(rows_d[0]["val_ate_m"]) == pytest.approx(float(rows_a[-1]["val_ate_m"]))
+    aligned, _ = load_checkpoint(third.checkpoint)
+    assert aligned.cfg.gyro_align == "gravity"
+    with pytest.raises(ConfigError, match="gyro_align"):  # ... but not the other way round
+        train_main("vinet", out=tmp_path / "e", epochs=1,
+                   init_weights=str(third.checkpoint), **small)
 
 
 def test_the_card_records_the_revision_training_started_from(tmp_path, monkeypatch):
@@ -176,6 +187,9 @@ def test_train_main_augmented_name_and_options(tmp_path):
     assert res.checkpoint.name == "vinet-aug.pt"
     card = json.loads(res.checkpoint.with_suffix(".json").read_text())
     assert "rot=0" in card["data"]["augment"] and "dt=0" in card["data"]["augment"]
+    # validation: the sequence as it is and once with a fixed augmentation draw
+    ids = list(card["validation"]["per_sequence"])
+    assert len(ids) == 2 and ids[1].startswith(ids[0] + "|") and "rot=" in ids[1]
     with pytest.raises(ConfigError):
         TrainOptions(loss="bogus")
     with pytest.raises(ConfigError, match="optimizer 'sgd'"):

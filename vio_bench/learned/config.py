@@ -35,6 +35,16 @@ Departures, each configurable; ``paper`` has only the first:
 - ``imu_scale``, ``pose_scale_m``, ``pixel_mean``/``pixel_std``: fixed input normalisation
   (gyro / 1 rad/s, accel / 9.81 m/s^2, feedback translation / ``pose_scale_m``, pixels as
   FlowNetS expects them: ``[0, 1] - 0.45``).
+- ``gyro_align = "gravity"`` (``vinet-aug``): the gyro prior is rotated into the body frame by
+  a learned alignment ``R_a = exp(align_gain * W u)``, where ``u`` is the unit direction of
+  the accelerometer's mean since the sequence start (carried in the state, causal) and ``W``
+  a linear map (with bias) that starts at zero. With the prior taken from the IMU as given, a
+  network trained with rotation augmentation cannot undo a rotated gyro: the prior bypasses
+  it. The running mean of the specific force points "up" in the sensor frame, so where the
+  training vehicles are level on average (rooms, roads) ``W`` can learn the tilt part of the
+  sensor's rotation; a rotation about gravity is not observable this way (and changes the
+  prior least). ``align_gain`` lets the optimiser's per-step change (about the learning rate)
+  move the alignment ``align_gain`` times as fast.
 - ``imu_carry_state``: the IMU LSTM runs continuously at IMU rate and its state is carried
   from one frame pair to the next ("multi-rate LSTM"); ``False`` restarts it at every pair.
 """
@@ -48,6 +58,7 @@ from vio_bench.core.errors import ConfigError
 
 KINDS = ("vinet", "vnet")
 POSE_FEEDBACK = ("pose", "none")
+GYRO_ALIGN = ("none", "gravity")
 
 
 @dataclass(frozen=True)
@@ -100,6 +111,9 @@ class ModelConfig:
         pose_scale_m: divisor of the fed-back translation, m.
         head_scale: ``(rotation [rad], translation [m])`` scales of the se(3) head outputs.
         gyro_residual: add the integrated gyro rotation to the predicted rotation.
+        gyro_align: ``"none"`` or ``"gravity"`` (rotate that prior by an alignment learned
+            from the accelerometer's running mean; needs ``gyro_residual``).
+        align_gain: factor of the alignment head's output, rad.
     """
 
     kind: str = "vinet"
@@ -119,6 +133,8 @@ class ModelConfig:
     pose_scale_m: float = 1.0
     head_scale: tuple[float, float] = (0.1, 0.1)
     gyro_residual: bool = False
+    gyro_align: str = "none"
+    align_gain: float = 20.0
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
@@ -129,6 +145,14 @@ class ModelConfig:
             )
         if self.gyro_residual and not self.use_imu:
             raise ConfigError("gyro_residual needs the IMU branch (kind 'vinet')")
+        if self.gyro_align not in GYRO_ALIGN:
+            raise ConfigError(
+                f"gyro_align '{self.gyro_align}': expected one of {', '.join(GYRO_ALIGN)}"
+            )
+        if self.gyro_align != "none" and not self.gyro_residual:
+            raise ConfigError("gyro_align needs gyro_residual (it rotates the gyro prior)")
+        if not self.align_gain > 0:
+            raise ConfigError(f"align_gain must be > 0, got {self.align_gain}")
         if len(self.input_hw) != 2 or min(self.input_hw) < 8:
             raise ConfigError(f"input_hw must be (height, width) >= 8, got {self.input_hw}")
         if not self.encoder:

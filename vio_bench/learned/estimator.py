@@ -46,6 +46,7 @@ class StepRunner:
         self.hw = model.cfg.input_hw
         self.state = None
         self.n_imu = 0
+        self.align: np.ndarray | None = None  # the learned gyro alignment at the last pair
 
     def step(self, img_prev: np.ndarray, img: np.ndarray, t_prev_ns: int, t_ns: int,
              imu_t_ns: np.ndarray, imu: np.ndarray, before: tuple[int, np.ndarray] | None
@@ -82,6 +83,8 @@ class StepRunner:
                 images, torch.from_numpy(x), torch.tensor([[n]]),
                 torch.from_numpy(rv.astype(np.float32))[None, None], state=self.state,
             )
+        if out.align is not None:
+            self.align = out.align[0, -1].cpu().numpy().astype(np.float64)
         return out.poses[0, -1].cpu().numpy()
 
 
@@ -207,6 +210,9 @@ class LearnedEstimator:
             "predicts": "T_I0_I (IMU body frame, relative to the start frame)",
             "n_imu_samples": int(runner.n_imu),
         }
+        if runner.align is not None:  # the model's estimate of log(R_I_S) at the last frame
+            extras["gyro_align_rotvec_rad"] = [float(v) for v in runner.align]
+            extras["gyro_align_deg"] = float(np.degrees(np.linalg.norm(runner.align)))
         return out.estimate(extras, {"network": t_net})
 
 

@@ -34,16 +34,21 @@ class VINetState:
         core: ``(h, c)`` of the core LSTM, each ``(layers, B, hidden)``.
         imu: ``(h, c)`` of the IMU LSTM, or ``None`` without an IMU branch.
         pose: ``(B, 4, 4)`` float64 composed pose ``T_I0_I`` at the last frame.
+        accel_sum: ``(B, 3)`` float64 sum of the accelerometer samples since the start
+            (``gyro_align = "gravity"`` only, else ``None``).
     """
 
     core: tuple[torch.Tensor, torch.Tensor]
     imu: tuple[torch.Tensor, torch.Tensor] | None
     pose: torch.Tensor
+    accel_sum: torch.Tensor | None = None
 
     def detach(self) -> VINetState:
         """The same values cut from the autograd graph (the BPTT truncation point)."""
         imu = None if self.imu is None else (self.imu[0].detach(), self.imu[1].detach())
-        return VINetState((self.core[0].detach(), self.core[1].detach()), imu, self.pose.detach())
+        acc = None if self.accel_sum is None else self.accel_sum.detach()
+        return VINetState((self.core[0].detach(), self.core[1].detach()), imu,
+                          self.pose.detach(), acc)
 
     def reset(self, mask: torch.Tensor) -> VINetState:
         """Zero LSTM states and identity pose for the lanes where ``mask`` ``(B,)`` is true."""
@@ -54,7 +59,10 @@ class VINetState:
 
         eye = lie.identity((mask.shape[0],), self.pose.dtype, self.pose.device)
         pose = torch.where(mask.bool()[:, None, None], eye, self.pose)
-        return VINetState(z(self.core), None if self.imu is None else z(self.imu), pose)
+        acc = None
+        if self.accel_sum is not None:
+            acc = self.accel_sum * (~mask.bool()).to(self.accel_sum.dtype)[:, None]
+        return VINetState(z(self.core), None if self.imu is None else z(self.imu), pose, acc)
 
 
 @dataclass(frozen=True, eq=False)
@@ -64,10 +72,13 @@ class VINetOutput:
     Attributes:
         xi: ``(B, T, 6)`` predicted se(3) ``log(T_I(k-1)_I(k))``, ``(omega [rad], v [m])``.
         poses: ``(B, T, 4, 4)`` float64 composed ``T_I0_I(k)``.
+        align: ``(B, T, 3)`` the learned gyro alignment ``log(R_a)`` (rad) at each pair, or
+            ``None`` without ``gyro_align``.
     """
 
     xi: torch.Tensor
     poses: torch.Tensor
+    align: torch.Tensor | None = None
 
 
 class FlowEncoder(nn.Module):
@@ -121,6 +132,8 @@ class VINet(nn.Module):
         core_in += self.feedback_dim
         self.core_lstm = nn.LSTM(core_in, cfg.core_hidden, cfg.core_layers, batch_first=True)
         self.head = nn.Linear(cfg.core_hidden, 6)
+        if cfg.gyro_align == "gravity":
+            self.align_head = nn.Linear(3, 3)
         self.composition = SE3Composition()
         scale = [cfg.head_scale[0]] * 3 + [cfg.head_scale[1]] * 3
         self.register_buffer("head_scale", torch.tensor(scale), persistent=False)
@@ -135,6 +148,9 @@ class VINet(nn.Module):
                 nn.init.zeros_(m.bias)
         nn.init.normal_(self.head.weight, std=1e-3)
         nn.init.zeros_(self.head.bias)
+        if self.cfg.gyro_align == "gravity":  # starts as no alignment
+            nn.init.zeros_(self.align_head.weight)
+            nn.init.zeros_(self.align_head.bias)
 
     # state ----------------------------------------------------------------------------------
     def initial_state(self, batch: int, device: torch.device | str | None = None) -> VINetState:
@@ -146,7 +162,10 @@ class VINet(nn.Module):
         if cfg.use_imu:
             zi = torch.zeros(cfg.imu_layers, batch, cfg.imu_hidden, device=dev)
             imu = (zi, zi.clone())
-        return VINetState((zc, zc.clone()), imu, lie.identity((batch,), torch.float64, dev))
+        acc = None
+        if cfg.gyro_align == "gravity":
+            acc = torch.zeros(batch, 3, dtype=torch.float64, device=dev)
+        return VINetState((zc, zc.clone()), imu, lie.identity((batch,), torch.float64, dev), acc)
 
     # branches -------------------------------------------------------------------------------
     def visual_features(self, images: torch.Tensor) -> torch.Tensor:
@@ -254,6 +273,10 @@ class VINet(nn.Module):
             parts.append(feats)
         if cfg.gyro_residual and gyro_rotvec is None:
             raise ValueError("gyro_residual is on: gyro_rotvec is required")
+        accel_sum, align = state.accel_sum, None
+        if cfg.gyro_align == "gravity":
+            gyro_rotvec, align, accel_sum = self._aligned_prior(imu, imu_len, gyro_rotvec,
+                                                                accel_sum)
         x = torch.cat(parts, dim=-1)  # (B, T, D)
         hc = state.core
         pose = state.pose
@@ -275,8 +298,33 @@ class VINet(nn.Module):
                 pose = self.composition(pose, xi)
                 xis.append(xi)
                 poses.append(pose)
-        output = VINetOutput(torch.stack(xis, 1), torch.stack(poses, 1))
-        return output, VINetState(hc, imu_state, pose)
+        output = VINetOutput(torch.stack(xis, 1), torch.stack(poses, 1), align)
+        return output, VINetState(hc, imu_state, pose, accel_sum)
+
+    def _aligned_prior(self, imu: torch.Tensor, imu_len: torch.Tensor, gyro_rotvec: torch.Tensor,
+                       accel_sum: torch.Tensor | None):
+        """The gyro prior rotated by the learned alignment (``gyro_align = "gravity"``).
+
+        At pair ``k`` the alignment ``r_k = align_gain * W u_k`` uses the direction ``u_k`` of
+        the accelerometer's sum over every sample up to frame ``k`` (the state's sum plus this
+        window's), so it is causal; ``exp(R_a w) = R_a exp(w) R_a^T`` re-expresses the gyro
+        rotation ``w`` in the body frame.
+
+        Returns:
+            ``(prior (B, T, 3), r (B, T, 3), accel sum after the window (B, 3))``.
+        """
+        B, T, L, _ = imu.shape
+        if accel_sum is None:
+            accel_sum = imu.new_zeros(B, 3, dtype=torch.float64)
+        valid = (torch.arange(L, device=imu.device)[None, None, :] < imu_len[..., None])
+        per_pair = (imu[..., 3:].to(torch.float64) * valid[..., None]).sum(2)  # (B, T, 3)
+        running = accel_sum[:, None, :] + torch.cumsum(per_pair, dim=1)
+        norm = running.norm(dim=-1, keepdim=True)
+        u = torch.where(norm > 0, running / norm.clamp(min=1e-12), torch.zeros_like(running))
+        r = self.align_head(u.to(self.head.weight.dtype)) * self.cfg.align_gain
+        R_a = lie.so3_exp(r)
+        prior = (R_a @ gyro_rotvec.to(r.dtype)[..., None])[..., 0]
+        return prior, r, running[:, -1]
 
     def _with_prior(self, xi: torch.Tensor, gyro_rotvec: torch.Tensor | None, t: int):
         if not self.cfg.gyro_residual:

@@ -52,9 +52,14 @@ from vio_bench.learned.train_data import (
     PassMaker,
     load_split,
     synthetic_spec,
+    validation_arrays,
 )
 
 log = logging.getLogger(__name__)
+
+# model fields that only add a zero-initialised head: ``--init-weights`` may start from a
+# model without it (the head then starts at zero and the rest is loaded)
+ADDED_HEAD_FIELDS = ("gyro_align", "align_gain")
 
 CURVE_FIELDS = ("epoch", "step", "windows", "elapsed_s", "progress", "lr_pose", "lr_f2f",
                 "train_f2f", "train_pose", "val_ate_m", "val_rot_deg")
@@ -177,12 +182,21 @@ def _init_weights(model, path: str) -> str:
     from vio_bench.learned.checkpoint import load_checkpoint
 
     source, _ = load_checkpoint(path)
-    if source.cfg != model.cfg:
-        diff = sorted(k for k, v in source.cfg.to_dict().items()
-                      if model.cfg.to_dict().get(k) != v)
+    diff = sorted(k for k, v in model.cfg.to_dict().items() if source.cfg.to_dict().get(k) != v)
+    if set(diff) - set(ADDED_HEAD_FIELDS):
         raise ConfigError(f"init_weights {path}: a different model (fields differ: "
                           f"{', '.join(diff)}); start it with the same preset, kind and "
                           f"--model options")
+    if diff:  # a model without the gyro alignment: every weight but the new head's
+        if source.cfg.gyro_align != "none":
+            raise ConfigError(f"init_weights {path}: its gyro_align '{source.cfg.gyro_align}' "
+                              f"differs from this model's '{model.cfg.gyro_align}'")
+        missing, unexpected = model.load_state_dict(source.state_dict(), strict=False)
+        if unexpected or any(not k.startswith("align_head.") for k in missing):
+            raise ConfigError(f"init_weights {path}: weights do not match "
+                              f"(missing {missing}, unexpected {unexpected})")
+        log.info("init_weights %s: every weight but the new gyro alignment head", path)
+        return "checkpoint"
     model.load_state_dict(source.state_dict())
     return "checkpoint"
 
@@ -251,7 +265,6 @@ def train_model(model, spec: DataSpec, opts: TrainOptions, out: Path | str, name
     from vio_bench import perturb
     from vio_bench.learned.batcher import LaneBatcher
     from vio_bench.learned.checkpoint import git_revision, save_checkpoint
-    from vio_bench.learned.data import prepare_sequence
     from vio_bench.learned.inference import evaluate_arrays
 
     # the code that trains is the code of the start: the tree may change while a run goes on
@@ -275,7 +288,7 @@ def train_model(model, spec: DataSpec, opts: TrainOptions, out: Path | str, name
     cache = FrameCache(hw)
     maker = PassMaker(train_seqs, cache, augment)
     lengths = maker.lengths()
-    val_arrays = [prepare_sequence(s, hw) for s in val_seqs]
+    val_arrays = validation_arrays(val_seqs, hw, augment)
     log.info("data ready in %.1f s: %d training, %d validation sequences",
              time.perf_counter() - t_load, len(train_seqs), len(val_seqs))
 

@@ -9,7 +9,9 @@ Augmentation (``--augment rot=0:20deg,dt=0:50ms``) draws a perturbation with
 :func:`vio_bench.perturb.sample` and applies it with :func:`vio_bench.perturb.apply` - the
 sampler and code path of a benchmark job - once per sequence pass (default: the perturbation
 is then constant along the pass, as in a test run, while the LSTM state is carried through the
-pass) or before every window (``augment_every="window"``).
+pass) or before every window (``augment_every="window"``). With augmentation the validation
+set holds each validation sequence twice: as it is and with one fixed draw of the augmentation
+(:func:`validation_arrays`), so the checkpoint kept is the best on both.
 """
 
 from __future__ import annotations
@@ -168,3 +170,30 @@ class PassMaker:
             else:
                 out.append(len(prepare_sequence(base, None)))
         return out
+
+
+VALIDATION_DRAW_SEED = 0
+
+
+def validation_arrays(sequences: list[Sequence], hw: tuple[int, int], augment=None
+                      ) -> list[SequenceArrays]:
+    """The validation sequences as arrays; with an augmentation, each once more perturbed.
+
+    The perturbed copy of sequence ``k`` uses the augmentation draw of
+    ``default_rng([VALIDATION_DRAW_SEED, k])``, so every run with the same augmentation
+    validates on the same perturbed set; its id is ``"<sequence id>|<perturbation>"``.
+    """
+    from dataclasses import replace
+
+    arrays = [prepare_sequence(s, hw) for s in sequences]
+    if augment is None or augment.is_empty:
+        return arrays
+    from vio_bench import perturb
+
+    for k, base in enumerate(sequences):
+        rng = np.random.default_rng([VALIDATION_DRAW_SEED, k])
+        spec = perturb.sample(augment, rng)
+        seq = perturb.apply(base, spec, int(rng.integers(0, 2**31 - 1)))
+        arr = prepare_sequence(seq, hw)
+        arrays.append(replace(arr, id=f"{base.id}|{spec.canonical()}"))
+    return arrays
