@@ -73,6 +73,31 @@ def test_one_pose_per_frame_from_the_initial_state(tmp_path, seq):
     assert np.linalg.norm(want[-1, :3, 3] - want[0, :3, 3]) > 1e-3  # it does move
 
 
+def test_gyro_alignment_streams_like_the_whole_sequence_and_is_reported(tmp_path, seq):
+    torch.manual_seed(5)
+    m = VINet(preset_config("tiny", gyro_align="gravity"))
+    torch.nn.init.normal_(m.head.weight, std=0.3)
+    with torch.no_grad():
+        torch.nn.init.normal_(m.align_head.weight, std=0.2 / m.cfg.align_gain)
+        m.align_head.bias.fill_(0.01)
+    path = save_checkpoint(m, tmp_path / "a.pt", {"name": "a", "data": {"camera_rate_hz": 20.0}})
+    e = VINetAugEstimator().run(seq, {"checkpoint": str(path)})
+    arr = prepare_sequence(seq, m.cfg.input_hw)
+    want = world_poses(arr.T_W_I[0], predict_arrays(m.eval(), arr, chunk=7))
+    np.testing.assert_allclose(e.trajectory.as_matrices(), want, atol=1e-6)
+    # the last alignment: the head at the direction of every accelerometer sample it was fed
+    t = seq.camera_t_imu_ns()
+    fed = (seq.imu.t_ns > t[0]) & (seq.imu.t_ns <= t[-1])
+    u = seq.imu.accel[fed].sum(0)
+    u = torch.tensor(u / np.linalg.norm(u), dtype=torch.float32)
+    with torch.no_grad():
+        r = (m.align_head(u) * m.cfg.align_gain).numpy()
+    np.testing.assert_allclose(e.extras["gyro_align_rotvec_rad"], r, atol=1e-5)
+    assert e.extras["gyro_align_deg"] == pytest.approx(np.degrees(np.linalg.norm(r)), abs=1e-4)
+    assert "gyro_align_deg" not in VINetEstimator().run(
+        seq, {"checkpoint": str(_checkpoint(tmp_path))}).extras
+
+
 def _truncate(seq, t_end_ns):
     keep = seq.camera_t_imu_ns() <= t_end_ns
     gt = seq.groundtruth

@@ -10,7 +10,7 @@ the previous frame, carrying the recurrent state, so it is causal by constructio
 Convention: the network predicts the IMU body frame's motion ``T_I0_I(k)`` relative to the
 start frame (the ground truth is ``T_W_I``), so the estimate is ``T_W_I(k) = T_W_I0 @
 T_I0_I(k)`` with ``T_W_I0`` from the initial state; it reports one ``T_W_I`` per frame at the
-frame time in the IMU clock. ``vinet-aug`` is ``vinet`` trained with calibration augmentation.
+frame time in the IMU clock. ``vinet-aug`` is ``vinet`` trained with calibration augmentation (and, shipped, the learned gyro alignment).
 """
 
 from __future__ import annotations
@@ -225,11 +225,13 @@ class VINetEstimator(LearnedEstimator):
 
 class VINetAugEstimator(LearnedEstimator):
     """``vinet-aug``: VINet trained with calibration augmentation (e.g. ``rot=0:20deg,dt=0:50ms``;
-    the checkpoint's card records the spec it was trained with)."""
+    the checkpoint's card records the spec it was trained with). The shipped model has the
+    learned gyro alignment (``gyro_align = "gravity"``); its final estimate is reported in the
+    extras (``gyro_align_rotvec_rad``, ``gyro_align_deg``)."""
 
     name = "vinet-aug"
     arch = "vinet"
-    train_args = "--augment rot=0:20deg,dt=0:50ms "
+    train_args = "--augment rot=0:20deg,dt=0:50ms --model gyro_align=gravity "
 
 
 class VNetEstimator(LearnedEstimator):
