@@ -10,7 +10,8 @@ the previous frame, carrying the recurrent state, so it is causal by constructio
 Convention: the network predicts the IMU body frame's motion ``T_I0_I(k)`` relative to the
 start frame (the ground truth is ``T_W_I``), so the estimate is ``T_W_I(k) = T_W_I0 @
 T_I0_I(k)`` with ``T_W_I0`` from the initial state; it reports one ``T_W_I`` per frame at the
-frame time in the IMU clock. ``vinet-aug`` is ``vinet`` trained with calibration augmentation (and, shipped, the learned gyro alignment).
+frame time in the IMU clock. ``vinet-aug`` is ``vinet`` trained with calibration augmentation
+(and, shipped, with the learned gyro alignment).
 """
 
 from __future__ import annotations
