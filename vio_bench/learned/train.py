@@ -289,8 +289,9 @@ def train_model(model, spec: DataSpec, opts: TrainOptions, out: Path | str, name
     maker = PassMaker(train_seqs, cache, augment)
     lengths = maker.lengths()
     val_arrays = validation_arrays(val_seqs, hw, augment)
-    log.info("data ready in %.1f s: %d training, %d validation sequences",
-             time.perf_counter() - t_load, len(train_seqs), len(val_seqs))
+    log.info("data ready in %.1f s: %d training, %d validation sequences (%d with the "
+             "augmented copies)", time.perf_counter() - t_load, len(train_seqs), len(val_seqs),
+             len(val_arrays))
 
     batcher = LaneBatcher(maker, lengths, opts.batch_size, opts.window, rng,
                           redraw_each_window=opts.augment_every == "window")
