@@ -93,6 +93,9 @@ def run(
         help="Estimator parameter EST.KEY=VALUE (or KEY=VALUE for every estimator that has "
         "it); repeatable.")] = None,
     rerun_failed: Annotated[bool, typer.Option(help="Run failed jobs again.")] = False,
+    keep_stale: Annotated[bool, typer.Option(
+        help="Keep stored rows made by another version of an estimator (or other weights of "
+        "a learned one) instead of running those jobs again.")] = False,
     diverge_fraction: Annotated[float, typer.Option(
         help="Divergence: failed when ate_posyaw > max(F x path length, --diverge-floor).")]
     = 0.1,
@@ -115,7 +118,8 @@ def run(
                 dataset=dataset, sequences=_names(sequences), estimators=_names(estimators),
                 perturb=perturb, sweeps=sweep or [], seeds=seed_arg, params=param or [],
                 results=results, jobs=jobs, executor=executor, timeout_s=timeout,
-                rerun_failed=rerun_failed, divergence_fraction=diverge_fraction,
+                rerun_failed=rerun_failed, keep_stale=keep_stale,
+                divergence_fraction=diverge_fraction,
                 divergence_floor_m=diverge_floor, frame_cache=frame_cache, progress=printer,
             )
         except KeyboardInterrupt:
@@ -151,8 +155,10 @@ class _ProgressPrinter:
 
         if event.kind == "plan":
             skipped = f", {event.skipped} already done" if event.skipped else ""
+            stale = (f" ({event.stale} of them again: their stored rows are from another "
+                     "version of the estimator)") if event.stale else ""
             where = f" on {event.executor}" if event.executor else ""
-            self.console.print(f"{event.total} job(s) to run{skipped}{where}")
+            self.console.print(f"{event.total} job(s) to run{stale}{skipped}{where}")
             if event.total:
                 self._progress = Progress(
                     TextColumn("[progress.description]{task.description}"), BarColumn(),

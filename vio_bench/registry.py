@@ -38,7 +38,10 @@ class Estimator(Protocol):
     frame it processed (stamps in the IMU clock). It may raise
     :class:`~vio_bench.core.errors.EstimatorFailure` with a reason; anything else it raises is
     also recorded as a failure by the harness. Optional: ``reads_images = False`` for one that
-    never looks at the frames (the runner then prepares no frame cache for it).
+    never looks at the frames (the runner then prepares no frame cache for it), and
+    ``fingerprint(params) -> str`` when something besides ``version`` decides its results (a
+    learned estimator's weights): the results store reruns jobs whose rows were made with
+    another fingerprint (:mod:`vio_bench.runner.fingerprint`; default: ``version``).
     """
 
     name: str

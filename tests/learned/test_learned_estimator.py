@@ -143,3 +143,18 @@ def test_plugins_pass_the_registry_checks():
         est = reg.create(cls.name)
         assert set(est.default_params()) == {"checkpoint", "init", "threads", "max_position_m"}
     assert reg.names() == ["vinet", "vinet-aug", "vnet"]
+
+
+def test_the_fingerprint_follows_the_weights_file(tmp_path, monkeypatch):
+    from vio_bench.learned.checkpoint import file_sha256
+
+    path = _checkpoint(tmp_path)
+    est = VINetEstimator()
+    fp = est.fingerprint({"checkpoint": str(path)})
+    assert fp == f"{est.version}+weights.{file_sha256(path)[:16]}"
+    torch.manual_seed(6)
+    save_checkpoint(VINet(preset_config("tiny", "vinet")), path, {"name": "m"})  # retrained
+    assert est.fingerprint({"checkpoint": str(path)}) != fp
+    monkeypatch.setattr(est_mod, "CHECKPOINT_DIR", tmp_path / "none-here")
+    with pytest.raises(EstimatorFailure, match="checkpoint file missing"):
+        est.fingerprint({})

@@ -118,6 +118,7 @@ def test_traceability_lists_every_job_of_every_cell(made, tiny_results):
         r = by_id[p["job_id"]]
         assert (p["run_id"], p["estimator"], p["status"]) == (r["run_id"], r["estimator"],
                                                               r["status"])
+        assert p["fingerprint"] == (r["fingerprint"] or r["estimator_version"] or "")
         if r["status"] == "done":
             assert float(p["value"]) == pytest.approx(r["metrics"]["ate_posyaw"])
     doc = json.loads((out / "provenance.json").read_text())

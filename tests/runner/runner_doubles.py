@@ -274,6 +274,28 @@ class Exits(Unseeded):
         os._exit(3)
 
 
+class Weighted(Unseeded):
+    """Returns the ground truth, shifted by the number in its ``weights`` file; the file's
+    text is part of its fingerprint, as a learned estimator's weights are. The text
+    ``broken`` makes it fail."""
+
+    name = "weighted"
+
+    def default_params(self) -> dict[str, Any]:
+        return {"marker_dir": "", "weights": ""}
+
+    def fingerprint(self, params: dict[str, Any]) -> str:
+        return f"{self.version}+{Path(params['weights']).read_text().strip()}"
+
+    def run(self, seq: Sequence, params: dict[str, Any]) -> Estimate:
+        _mark(self.name, seq, params)
+        text = Path(params["weights"]).read_text().strip()
+        if text == "broken":
+            raise EstimatorFailure("weights are broken")
+        poses = _frame_poses(seq)
+        return Estimate(Trajectory(poses.t_ns, poses.p + float(text), poses.q_xyzw))
+
+
 ALL = (NoisyTruth, Slow, Unseeded, FrameReader, Raiser, Buggy, Hang, NanPoses, Diverge,
        FloorDrift, Segfault, OomKilled, Exits)
 BROKEN = ("raiser", "buggy", "hang", "nan-poses", "diverge", "segfault", "oom-killed", "exits")

@@ -130,6 +130,18 @@ class LearnedEstimator:
             raise EstimatorFailure(msg)
         return path
 
+    def fingerprint(self, params: Mapping[str, Any]) -> str:
+        """``version`` plus the first 16 hex digits of the selected weights' sha256: the
+        results store reruns a job whose row was made with other weights.
+
+        Raises:
+            EstimatorFailure, ConfigError: as :meth:`checkpoint_path`.
+        """
+        from vio_bench.learned.checkpoint import file_sha256
+
+        path = self.checkpoint_path(merge_params(self.default_params(), params, self.name))
+        return f"{self.version}+weights.{file_sha256(path)[:16]}"
+
     def load(self, params: Mapping[str, Any]):
         """``(model, card, path)`` of the selected checkpoint, checked against ``arch``."""
         from vio_bench.learned.checkpoint import load_checkpoint

@@ -227,7 +227,7 @@ def _figures(store: Any, out: Path, tables: list[TableItem], training_logs: Any,
 # provenance -------------------------------------------------------------------------------
 _PROV_COLUMNS = ("table", "estimator", "column", "job_id", "run_id", "status", "dataset",
                  "sequence", "seed", "perturbation", "metric", "value", "reason",
-                 "trajectory_path")
+                 "trajectory_path", "fingerprint")
 
 
 def _provenance(out: Path, tables: list[TableItem], rows: list[dict[str, Any]],
@@ -253,7 +253,8 @@ def _provenance(out: Path, tables: list[TableItem], rows: list[dict[str, Any]],
                     lines.append([item.key, est, col.label(), jid, r.get("run_id") or "",
                                   r["status"], r["dataset"], r["sequence"], r["seed"],
                                   r["perturbation"], metric, "" if value is None else value,
-                                  r.get("reason") or "", r.get("trajectory_path") or ""])
+                                  r.get("reason") or "", r.get("trajectory_path") or "",
+                                  r.get("fingerprint") or r.get("estimator_version") or ""])
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(_PROV_COLUMNS)

@@ -1,7 +1,9 @@
 """``run_sweep``: the one library function behind ``vio-bench run``.
 
 It expands the grid, skips the jobs the store already has as done (and, unless asked, those
-that failed), runs the rest on an executor, and writes one row per job plus the estimated
+that failed) by the estimator as it is now (a row made by another version of the estimator or
+its weights is *stale* and is run again: :mod:`vio_bench.runner.fingerprint`), runs the rest
+on an executor, and writes one row per job plus the estimated
 trajectory as a TUM file (``RESULTS/trajectories/<job_id>.tum``) and the job's output
 (``RESULTS/logs/<job_id>.log``). Registries can be injected, so tests and other programs can
 run their own plugins without installing entry points.
@@ -21,6 +23,7 @@ from typing import Any
 from vio_bench.core.errors import ConfigError
 from vio_bench.runner.child import DIVERGENCE_FLOOR_M, DIVERGENCE_FRACTION, JobPayload
 from vio_bench.runner.executors import make_executor
+from vio_bench.runner.fingerprint import current_fingerprints, stale_jobs
 from vio_bench.runner.grid import (
     DEFAULT_TIMEOUT_S,
     JobSpec,
@@ -54,6 +57,8 @@ class SweepEvent:
         reason: failure reason.
         wall_time_s: job wall time, s.
         executor: executor description (``"plan"`` only).
+        stale: jobs to run because their stored row was made by another version of the
+            estimator (``"plan"`` only; counted in ``total``).
     """
 
     kind: str
@@ -65,6 +70,7 @@ class SweepEvent:
     reason: str = ""
     wall_time_s: float | None = None
     executor: str = ""
+    stale: int = 0
 
 
 @dataclass(frozen=True)
@@ -78,6 +84,8 @@ class SweepSummary:
         n_skipped: jobs not run because the store had them (done, or failed without
             ``rerun_failed``).
         n_done, n_failed: jobs run now, by outcome.
+        n_stale: jobs run now because their stored row was stale (counted in ``n_done`` or
+            ``n_failed`` too).
         failures: ``(job label, reason)`` of the jobs that failed now.
         job_ids: ids of every job in the grid, in grid order.
     """
@@ -90,6 +98,7 @@ class SweepSummary:
     n_failed: int
     failures: list[tuple[str, str]] = field(default_factory=list)
     job_ids: list[str] = field(default_factory=list)
+    n_stale: int = 0
 
 
 def git_revision(path: Path | None = None) -> str | None:
@@ -166,6 +175,7 @@ def run_sweep(
     executor: str = "local",
     timeout_s: float = DEFAULT_TIMEOUT_S,
     rerun_failed: bool = False,
+    keep_stale: bool = False,
     divergence_fraction: float = DIVERGENCE_FRACTION,
     divergence_floor_m: float = DIVERGENCE_FLOOR_M,
     frame_cache: bool = True,
@@ -188,6 +198,10 @@ def run_sweep(
         executor: ``local``, ``dask`` or ``dask://HOST:PORT``.
         timeout_s: per-job wall-clock limit, s.
         rerun_failed: run jobs again whose stored row is ``failed``.
+        keep_stale: keep stored rows made by another version of the estimator (another
+            ``version``, or for a learned estimator other weights) instead of running those
+            jobs again; by default they are run again and their rows replaced, whatever the
+            new outcome.
         divergence_fraction, divergence_floor_m: a finished job fails as diverged when
             ``ate_posyaw > max(divergence_fraction * path_length, divergence_floor_m)``.
         frame_cache: before running, let the dataset prepare every sequence that two or more
@@ -213,7 +227,13 @@ def run_sweep(
     store = ResultsStore(results)
     stored = store.statuses(j.job_id for j in grid)
     skip = {DONE} | (set() if rerun_failed else {FAILED})
-    todo = [j for j in grid if stored.get(j.job_id) not in skip]
+    stale: set[str] = set()
+    if stored and not keep_stale:
+        kept = [j for j in grid if j.job_id in stored]
+        stale = stale_jobs(current_fingerprints(kept, estimator_registry),
+                           store.fingerprints(stored))
+        _log_stale(stale, grid, store)
+    todo = [j for j in grid if stored.get(j.job_id) not in skip or j.job_id in stale]
     run_id = new_run_id()
     git_rev = git_revision()
     store.begin_run(run_id, {
@@ -221,7 +241,8 @@ def run_sweep(
         "estimators": sorted({j.estimator for j in grid}), "perturb": perturb,
         "sweeps": list(sweeps), "seeds": seeds if isinstance(seeds, int) else list(seeds),
         "params": list(params), "executor": executor, "jobs": jobs, "timeout_s": timeout_s,
-        "rerun_failed": rerun_failed, "divergence_fraction": divergence_fraction,
+        "rerun_failed": rerun_failed, "keep_stale": keep_stale,
+        "n_stale": len(stale), "divergence_fraction": divergence_fraction,
         "divergence_floor_m": divergence_floor_m, "n_jobs": len(grid), "n_todo": len(todo),
         "git_rev": git_rev,
     })
@@ -240,13 +261,14 @@ def run_sweep(
         ex = make_executor(executor, jobs, store.folder / "dask-scratch")
         try:
             if progress:
-                progress(SweepEvent("plan", len(todo), skipped=n_skipped,
+                progress(SweepEvent("plan", len(todo), skipped=n_skipped, stale=len(stale),
                                     executor=ex.description))
             store.mark_started_many(todo, run_id)
             payloads = [JobPayload(spec, estimator_registry, dataset_registry,
                                    divergence_fraction, divergence_floor_m) for spec in todo]
             for payload, outcome in ex.run(payloads):
-                row = _store_outcome(store, payload.spec, outcome, run_id, git_rev)
+                row = _store_outcome(store, payload.spec, outcome, run_id, git_rev,
+                                     replace_done=payload.spec.job_id in stale)
                 if row.status == DONE:
                     n_done += 1
                 else:
@@ -261,7 +283,7 @@ def run_sweep(
     elif progress:
         progress(SweepEvent("plan", 0, skipped=n_skipped))
     summary = SweepSummary(run_id, store.path, len(grid), n_skipped, n_done, n_failed,
-                           failures, [j.job_id for j in grid])
+                           failures, [j.job_id for j in grid], len(stale))
     store.end_run(run_id, {"n_done": n_done, "n_failed": n_failed, "n_skipped": n_skipped})
     return summary
 
@@ -316,10 +338,26 @@ def prepare_sequences(dataset: str, todo: Sequence[JobSpec], dataset_registry: A
     return done
 
 
+def _log_stale(stale: set[str], grid: Sequence[JobSpec], store: ResultsStore) -> None:
+    """One line per estimator whose stored rows are stale: how many, and the versions."""
+    if not stale:
+        return
+    from collections import Counter
+
+    stored = store.fingerprints(stale)
+    per: Counter[tuple[str, str]] = Counter(
+        (j.estimator, str(stored.get(j.job_id))) for j in grid if j.job_id in stale)
+    for (name, old), n in sorted(per.items()):
+        log.warning("%s: %d stored row(s) made by %s, not the installed version; running "
+                    "them again (--keep-stale keeps them)", name, n, old)
+
+
 def _store_outcome(
-    store: ResultsStore, spec: JobSpec, outcome: JobOutcome, run_id: str, git_rev: str | None
+    store: ResultsStore, spec: JobSpec, outcome: JobOutcome, run_id: str, git_rev: str | None,
+    *, replace_done: bool = False,
 ) -> ResultRow:
-    """Write the job's trajectory, log and row; returns the row."""
+    """Write the job's trajectory, log and row (replacing a stale ``done`` row when
+    ``replace_done``); returns the row."""
     res = outcome.result
     traj_rel = None
     if res.t_ns is not None and len(res.t_ns):
@@ -343,6 +381,7 @@ def _store_outcome(
         sequence_duration_s=res.sequence_duration_s,
         peak_rss_mb=outcome.peak_rss_mb,
         estimator_version=res.estimator_version,
+        fingerprint=res.fingerprint,
         versions=res.versions,
         git_rev=git_rev,
         run_id=run_id,
@@ -353,7 +392,7 @@ def _store_outcome(
         timing=res.timing,
         perturbation_draws=res.perturbation_draws,
     )
-    store.record(row)
+    store.record(row, replace_done=replace_done)
     return row
 
 

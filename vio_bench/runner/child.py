@@ -33,6 +33,7 @@ import numpy as np
 
 from vio_bench.core.errors import EstimatorFailure
 from vio_bench.core.jsonutil import jsonable
+from vio_bench.runner.fingerprint import estimator_fingerprint
 from vio_bench.runner.grid import JobSpec
 from vio_bench.runner.params import effective_params
 
@@ -77,6 +78,8 @@ class ChildResult:
         estimator_time_s: wall time of ``Estimator.run``, s.
         sequence_duration_s: duration of the (perturbed) sequence, s.
         estimator_version: the estimator's ``version``.
+        fingerprint: the estimator's fingerprint for the job's parameters
+            (:func:`~vio_bench.runner.fingerprint.estimator_fingerprint`).
         versions: package name -> version.
         extras: the estimator's extras, JSON-ready.
         timing: ``{"harness": {...}, "estimator": {...}}`` named wall times, s.
@@ -94,6 +97,7 @@ class ChildResult:
     estimator_time_s: float | None = None
     sequence_duration_s: float | None = None
     estimator_version: str | None = None
+    fingerprint: str | None = None
     versions: dict[str, str] = field(default_factory=dict)
     extras: dict[str, Any] = field(default_factory=dict)
     timing: dict[str, Any] = field(default_factory=dict)
@@ -223,6 +227,10 @@ def run_payload(payload: JobPayload) -> ChildResult:
         return _failed(f"creating estimator '{spec.estimator}': {_describe(exc)}",
                        traceback=traceback.format_exc(), **common)
     common["estimator_version"] = version
+    try:
+        common["fingerprint"] = estimator_fingerprint(est, params)
+    except Exception as exc:  # e.g. a missing weights file: the run says so in full
+        log.debug("no fingerprint for %s: %s", spec.label(), exc)
 
     t0 = time.perf_counter()
     try:

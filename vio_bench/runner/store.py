@@ -3,7 +3,12 @@
 Rows go ``started`` -> ``done`` | ``failed``. Writes are single upserts in short transactions
 on a WAL-mode database, so several processes may write at once and a sweep killed at any
 moment leaves a consistent file: a ``done`` row is never reverted or duplicated, and a
-``started`` row left behind by a killed sweep is simply run again.
+``started`` row left behind by a killed sweep is simply run again. A ``done`` row is replaced
+only by a new result of the same job (:meth:`ResultsStore.record` with ``replace_done``, for a
+row made by another version of the estimator: :mod:`vio_bench.runner.fingerprint`).
+
+Schema versions: 1 had no ``fingerprint`` column; a version-1 file gains it (empty) when this
+version opens it, and its rows' fingerprints read as their ``estimator_version``.
 """
 
 from __future__ import annotations
@@ -20,7 +25,7 @@ from typing import Any
 from vio_bench.core.errors import ConfigError
 from vio_bench.runner.grid import JobSpec, canonical_json
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 STORE_FILENAME = "results.sqlite"
 DONE, FAILED, STARTED = "done", "failed", "started"
 
@@ -57,6 +62,7 @@ CREATE TABLE IF NOT EXISTS jobs (
     sequence_duration_s REAL,
     peak_rss_mb REAL,
     estimator_version TEXT,
+    fingerprint TEXT,
     versions_json TEXT,
     git_rev TEXT,
     started_at TEXT,
@@ -128,6 +134,8 @@ class ResultRow:
         sequence_duration_s: duration of the sequence, s.
         peak_rss_mb: peak resident memory of the job's process, MiB.
         estimator_version: the estimator's ``version``.
+        fingerprint: the estimator's fingerprint for the job's parameters (its version, plus
+            e.g. the weights' hash: :func:`~vio_bench.runner.fingerprint.estimator_fingerprint`).
         versions: package name -> version (vio-bench, numpy, the estimator's package, ...).
         git_rev: ``git rev-parse HEAD`` of the project's source tree, or ``None``.
         run_id: the ``vio-bench run`` invocation that produced the row.
@@ -148,6 +156,7 @@ class ResultRow:
     sequence_duration_s: float | None = None
     peak_rss_mb: float | None = None
     estimator_version: str | None = None
+    fingerprint: str | None = None
     versions: Mapping[str, str] = field(default_factory=dict)
     git_rev: str | None = None
     run_id: str | None = None
@@ -184,13 +193,16 @@ class ResultsStore:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         with self._connect() as con:
             version = con.execute("PRAGMA user_version").fetchone()[0]
-            if version not in (0, SCHEMA_VERSION):
+            if version not in (0, 1, SCHEMA_VERSION):
                 raise ConfigError(
                     f"{self.path}: results store has schema version {version}, "
-                    f"this vio-bench reads version {SCHEMA_VERSION}"
+                    f"this vio-bench reads versions 1 to {SCHEMA_VERSION}"
                 )
             con.execute("PRAGMA journal_mode=WAL")
             con.executescript(_SCHEMA)
+            columns = {r["name"] for r in con.execute("PRAGMA table_info(jobs)")}
+            if "fingerprint" not in columns:  # a version-1 store
+                con.execute("ALTER TABLE jobs ADD COLUMN fingerprint TEXT")
             con.execute(f"PRAGMA user_version={SCHEMA_VERSION}")
 
     @property
@@ -247,6 +259,19 @@ class ResultsStore:
             out = {k: v for k, v in out.items() if k in wanted}
         return out
 
+    def fingerprints(self, job_ids: Iterable[str] | None = None) -> dict[str, str | None]:
+        """``{job_id: fingerprint}`` of the stored jobs (restricted to ``job_ids`` if given);
+        a row without one (written by schema version 1) gives its ``estimator_version``."""
+        with self._connect() as con:
+            rows = con.execute(
+                "SELECT job_id, COALESCE(fingerprint, estimator_version) AS fp FROM jobs"
+            ).fetchall()
+        out = {r["job_id"]: r["fp"] for r in rows}
+        if job_ids is not None:
+            wanted = set(job_ids)
+            out = {k: v for k, v in out.items() if k in wanted}
+        return out
+
     def mark_started(self, spec: JobSpec, run_id: str, started_at: str | None = None) -> bool:
         """Insert or reset the job's row to ``started``; a ``done`` row is left as it is.
 
@@ -277,9 +302,13 @@ class ResultsStore:
                 raise
         return n
 
-    def record(self, row: ResultRow) -> None:
-        """Write a finished job (upsert by job id; never duplicates; a ``failed`` result never
-        replaces a ``done`` row)."""
+    def record(self, row: ResultRow, *, replace_done: bool = False) -> None:
+        """Write a finished job (upsert by job id; never duplicates).
+
+        A ``failed`` result does not replace a ``done`` row unless ``replace_done`` (the
+        stored row is stale: made by another version of the estimator, so the new outcome,
+        whatever it is, is the job's result now).
+        """
         spec = row.spec
         metrics = dict(row.metrics)
         cols: dict[str, Any] = {
@@ -302,6 +331,7 @@ class ResultsStore:
             "sequence_duration_s": row.sequence_duration_s,
             "peak_rss_mb": row.peak_rss_mb,
             "estimator_version": row.estimator_version,
+            "fingerprint": row.fingerprint,
             "versions_json": _dumps(dict(row.versions)),
             "git_rev": row.git_rev,
             "started_at": row.started_at,
@@ -314,13 +344,14 @@ class ResultsStore:
         names = ", ".join(cols)
         marks = ", ".join("?" for _ in cols)
         updates = ", ".join(f"{c} = excluded.{c}" for c in cols if c != "job_id")
+        keep_done = "" if replace_done else (
+            " WHERE jobs.status != 'done' OR excluded.status = 'done'")
         with self._connect() as con:
             con.execute(
                 f"INSERT INTO jobs ({names}, attempts) VALUES ({marks}, 1) "
                 f"ON CONFLICT (job_id) DO UPDATE SET {updates}, "
                 "attempts = CASE WHEN jobs.status = 'started' THEN jobs.attempts "
-                "ELSE jobs.attempts + 1 END "
-                "WHERE jobs.status != 'done' OR excluded.status = 'done'",
+                f"ELSE jobs.attempts + 1 END{keep_done}",
                 list(cols.values()),
             )
 

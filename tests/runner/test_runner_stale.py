@@ -1,0 +1,130 @@
+"""Stale rows: a stored job made by another version of its estimator (or other weights) is
+run again, unless ``keep_stale``; fingerprints, and stores written before they existed."""
+
+from __future__ import annotations
+
+import sqlite3
+
+import pytest
+import runner_doubles as doubles
+
+from vio_bench.runner import ResultsStore, run_sweep
+from vio_bench.runner.fingerprint import current_fingerprints, stale_jobs
+from vio_bench.runner.grid import JobSpec
+
+
+def _registry():
+    reg = doubles.estimators("unseeded")
+    reg.register("weighted", doubles.Weighted, "tests")
+    return reg
+
+
+def _sweep(res, weights, marks, **kw):
+    return run_sweep(dataset="tiny", estimators=["weighted", "unseeded"], results=res,
+                     params=[f"weighted.weights={weights}", f"marker_dir={marks}"],
+                     jobs=2, timeout_s=120, estimator_registry=_registry(),
+                     dataset_registry=doubles.datasets(), **kw)
+
+
+def _weighted_rows(res):
+    return [r for r in ResultsStore(res).rows() if r["estimator"] == "weighted"]
+
+
+def test_rows_made_with_other_weights_are_run_again_and_replaced(tmp_path):
+    weights, marks, res = tmp_path / "w.txt", tmp_path / "marks", tmp_path / "res"
+    marks.mkdir()
+    weights.write_text("0.5")
+    first = _sweep(res, weights, marks)
+    assert (first.n_done, first.n_stale) == (4, 0)
+    rows = _weighted_rows(res)
+    assert {r["fingerprint"] for r in rows} == {"0.1+0.5"}
+    assert all(r["ate_none"] == pytest.approx(0.5 * 3**0.5) for r in rows)
+
+    again = _sweep(res, weights, marks)  # nothing changed: nothing runs
+    assert (again.n_skipped, again.n_done, again.n_stale) == (4, 0, 0)
+
+    weights.write_text("0.0")
+    events = []
+    retrained = _sweep(res, weights, marks, progress=events.append)
+    assert (retrained.n_skipped, retrained.n_done, retrained.n_stale) == (2, 2, 2)
+    assert events[0].kind == "plan" and (events[0].total, events[0].stale) == (2, 2)
+    rows = _weighted_rows(res)
+    assert len(rows) == 2 and {r["fingerprint"] for r in rows} == {"0.1+0.0"}
+    assert all(r["ate_none"] == pytest.approx(0.0, abs=1e-9) for r in rows)
+    assert all(r["run_id"] == retrained.run_id for r in rows)
+    assert len([m for m in doubles.markers(marks) if m.startswith("weighted")]) == 4
+    assert len([m for m in doubles.markers(marks) if m.startswith("unseeded")]) == 2
+
+
+def test_keep_stale_keeps_the_old_rows(tmp_path):
+    weights, marks, res = tmp_path / "w.txt", tmp_path / "marks", tmp_path / "res"
+    marks.mkdir()
+    weights.write_text("0.5")
+    _sweep(res, weights, marks)
+    weights.write_text("0.0")
+    kept = _sweep(res, weights, marks, keep_stale=True)
+    assert (kept.n_skipped, kept.n_done, kept.n_stale) == (4, 0, 0)
+    assert {r["fingerprint"] for r in _weighted_rows(res)} == {"0.1+0.5"}
+
+
+def test_a_stale_done_row_is_replaced_by_a_failure(tmp_path):
+    # the installed estimator fails on this job now: its old success no longer describes it
+    weights, marks, res = tmp_path / "w.txt", tmp_path / "marks", tmp_path / "res"
+    marks.mkdir()
+    weights.write_text("0.5")
+    _sweep(res, weights, marks)
+    weights.write_text("broken")
+    summary = _sweep(res, weights, marks)
+    assert (summary.n_failed, summary.n_stale) == (2, 2)
+    rows = _weighted_rows(res)
+    assert {r["status"] for r in rows} == {"failed"}
+    assert {r["reason"] for r in rows} == {"weights are broken"}
+    assert {r["fingerprint"] for r in rows} == {"0.1+broken"}
+    # a failed row of the current fingerprint is kept, as any failed row
+    assert _sweep(res, weights, marks).n_skipped == 4
+
+
+def test_an_unknown_current_fingerprint_keeps_the_row(tmp_path):
+    weights, marks, res = tmp_path / "w.txt", tmp_path / "marks", tmp_path / "res"
+    marks.mkdir()
+    weights.write_text("0.5")
+    _sweep(res, weights, marks)
+    weights.unlink()  # fingerprint() raises now; the job itself would say why
+    summary = _sweep(res, weights, marks)
+    assert (summary.n_skipped, summary.n_stale) == (4, 0)
+
+
+def test_stale_jobs_compares_known_fingerprints_only():
+    current = {"a": "1", "b": "2", "c": None, "d": "1"}
+    stored = {"a": "1", "b": "1", "c": "1", "d": None}
+    assert stale_jobs(current, stored) == {"b"}
+
+
+def test_current_fingerprints_default_to_the_version(tmp_path):
+    weights = tmp_path / "w.txt"
+    weights.write_text("7")
+    specs = [JobSpec("tiny", "walk-0", "unseeded"),
+             JobSpec("tiny", "walk-0", "weighted", {"weights": str(weights)}),
+             JobSpec("tiny", "walk-0", "no-such-estimator")]
+    got = current_fingerprints(specs, _registry())
+    assert [got[s.job_id] for s in specs] == ["0.1", "0.1+7", None]
+
+
+def test_a_version_1_store_gains_the_column_and_reads_its_versions(tmp_path):
+    marks, res = tmp_path / "marks", tmp_path / "res"
+    marks.mkdir()
+    run_sweep(dataset="tiny", estimators=["unseeded"], results=res, jobs=1, timeout_s=120,
+              params=[f"marker_dir={marks}"], estimator_registry=_registry(),
+              dataset_registry=doubles.datasets())
+    path = res / "results.sqlite"
+    with sqlite3.connect(path) as con:  # what a version-1 file looked like
+        con.execute("ALTER TABLE jobs DROP COLUMN fingerprint")
+        con.execute("PRAGMA user_version=1")
+    store = ResultsStore(res)
+    assert set(store.fingerprints().values()) == {"0.1"}  # from estimator_version
+    with sqlite3.connect(path) as con:
+        assert con.execute("PRAGMA user_version").fetchone()[0] == 2
+    again = run_sweep(dataset="tiny", estimators=["unseeded"], results=res, jobs=1,
+                      timeout_s=120, params=[f"marker_dir={marks}"],
+                      estimator_registry=_registry(), dataset_registry=doubles.datasets())
+    assert (again.n_skipped, again.n_stale) == (2, 0)
