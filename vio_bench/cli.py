@@ -466,6 +466,24 @@ def data_check(
         raise typer.Exit(1)
 
 
+@data_app.command("cache")
+def data_cache(
+    prune: Annotated[bool, typer.Option(help="Delete the stale files: those another version "
+                                        "of vio-bench wrote, unreadable ones, and leftovers "
+                                        "of interrupted writes.")] = False,
+    clear: Annotated[bool, typer.Option(help="Delete every file of the cache (it is rebuilt "
+                                        "on demand).")] = False,
+) -> None:
+    """Show what the simulator cache ($VIO_BENCH_CACHE_DIR) holds; prune or clear it."""
+    from vio_bench.datasets.synthetic.cache_admin import format_scan, remove, scan
+
+    found = scan()
+    typer.echo(format_scan(found))
+    if clear or prune:
+        n, freed = remove(found.files if clear else found.select(current=False))
+        typer.echo(f"removed {n} file(s), {freed / 1e6:.1f} MB")
+
+
 def main(argv: list[str] | None = None) -> None:
     """Console-script entry point (``vio-bench``)."""
     app(args=argv if argv is not None else sys.argv[1:], prog_name="vio-bench")
