@@ -162,3 +162,25 @@ def test_one_table_per_swept_dataset(tmp_path):
     assert "5.00" in kitti and "10.00" in kitti and "0.10" not in kitti
     readme = (tmp_path / "out" / "README.md").read_text()
     assert "Calibration robustness (Table 1 layout) — synthetic:kitti-like" in readme
+
+
+def test_the_runs_list_folds_runs_that_found_nothing_to_do():
+    from vio_bench.reports.report import _runs_grid
+
+    runs = [
+        {"run_id": "a", "config": {"n_jobs": 4, "git_rev": "f" * 40},
+         "summary": {"n_done": 3, "n_failed": 1, "n_skipped": 0}},
+        {"run_id": "b", "config": {"n_jobs": 4}, "summary": {"n_done": 0, "n_failed": 0,
+                                                             "n_skipped": 4}},
+        {"run_id": "c", "config": {"n_jobs": 4, "n_stale": 2},
+         "summary": {"n_done": 2, "n_failed": 0, "n_skipped": 2}},
+        {"run_id": "d", "config": {"n_jobs": 4}, "summary": None},  # killed
+        {"run_id": "e", "config": {"n_jobs": 4}, "summary": {"n_done": 0, "n_failed": 0,
+                                                             "n_skipped": 4}},
+    ]
+    grid = _runs_grid(runs)
+    assert [row[0] for row in grid[1:]] == ["a", "c", "d", "2 more"]
+    assert grid[1][-1] == "3 done, 1 failed, 0 skipped" and grid[1][3] == "f" * 12
+    assert grid[2][-1] == "2 done, 0 failed, 2 skipped (2 stale rows run again)"
+    assert grid[3][-1] == "unfinished"
+    assert grid[4][-1] == "every job already in the store"

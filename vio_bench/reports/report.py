@@ -289,14 +289,24 @@ def _store_facts(rows: list[dict[str, Any]]) -> list[list[str]]:
 
 
 def _runs_grid(runs: list[dict[str, Any]]) -> list[list[str]]:
+    """The runs that wrote rows or did not finish; the ones that found every job already in
+    the store (a resumed sweep with nothing left) are counted in a last line."""
     grid = [["run id", "started (UTC)", "finished (UTC)", "git revision", "jobs", "ran"]]
+    idle = 0
     for r in runs:
         cfg, summ = r.get("config") or {}, r.get("summary") or {}
+        if summ and not (summ.get("n_done") or summ.get("n_failed")):
+            idle += 1
+            continue
+        stale = cfg.get("n_stale") or 0
+        again = f" ({stale} stale rows run again)" if stale else ""
         ran = (f"{summ.get('n_done', 0)} done, {summ.get('n_failed', 0)} failed, "
-               f"{summ.get('n_skipped', 0)} skipped") if summ else "unfinished"
+               f"{summ.get('n_skipped', 0)} skipped{again}") if summ else "unfinished"
         grid.append([r["run_id"], str(r.get("started_at") or "")[:19],
                      str(r.get("finished_at") or "")[:19], str(cfg.get("git_rev") or "—")[:12],
                      str(cfg.get("n_jobs", "")), ran])
+    if idle:
+        grid.append([f"{idle} more", "", "", "", "", "every job already in the store"])
     return grid
 
 
