@@ -99,6 +99,24 @@ def open_tiny(arg: str | None) -> TinyDataset:
     return TinyDataset(arg)
 
 
+class VersionedTiny(TinyDataset):
+    """The tiny sequences, with a data fingerprint read from the file ``arg`` names (as the
+    simulator's code version is part of a synthetic sequence's)."""
+
+    name = "versioned-tiny"
+
+    def __init__(self, arg: str | None = None) -> None:
+        super().__init__(None)
+        self.version_file = Path(arg or "")
+
+    def fingerprint(self, name: str) -> str:
+        return self.version_file.read_text().strip()
+
+
+def open_versioned_tiny(arg: str | None) -> VersionedTiny:
+    return VersionedTiny(arg)
+
+
 def _frame_poses(seq: Sequence) -> Trajectory:
     gt = seq.groundtruth.trajectory
     t = seq.camera_t_imu_ns()
@@ -313,6 +331,7 @@ def estimators(*names: str) -> EstimatorRegistry:
 def datasets() -> DatasetRegistry:
     reg = DatasetRegistry()
     reg.register("tiny", open_tiny, "tests")
+    reg.register("versioned-tiny", open_versioned_tiny, "tests")
     return reg
 
 

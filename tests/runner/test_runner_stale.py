@@ -9,7 +9,7 @@ import pytest
 import runner_doubles as doubles
 
 from vio_bench.runner import ResultsStore, run_sweep
-from vio_bench.runner.fingerprint import current_fingerprints, stale_jobs
+from vio_bench.runner.fingerprint import Fingerprint, current_fingerprints, stale_jobs
 from vio_bench.runner.grid import JobSpec
 
 
@@ -95,9 +95,12 @@ def test_an_unknown_current_fingerprint_keeps_the_row(tmp_path):
 
 
 def test_stale_jobs_compares_known_fingerprints_only():
-    current = {"a": "1", "b": "2", "c": None, "d": "1"}
-    stored = {"a": "1", "b": "1", "c": "1", "d": None}
-    assert stale_jobs(current, stored) == {"b"}
+    F = Fingerprint
+    current = {"a": F("1", "x"), "b": F("2", "x"), "c": F(None, "x"), "d": F("1", None),
+               "e": F("1", "y"), "f": F("1", "x")}
+    stored = {"a": F("1", "x"), "b": F("1", "x"), "c": F("1", "x"), "d": F("1", "x"),
+              "e": F("1", "x"), "f": F("1", None), "g": F("0", "x")}
+    assert stale_jobs(current, stored) == {"b", "e"}
 
 
 def test_current_fingerprints_default_to_the_version(tmp_path):
@@ -106,8 +109,9 @@ def test_current_fingerprints_default_to_the_version(tmp_path):
     specs = [JobSpec("tiny", "walk-0", "unseeded"),
              JobSpec("tiny", "walk-0", "weighted", {"weights": str(weights)}),
              JobSpec("tiny", "walk-0", "no-such-estimator")]
-    got = current_fingerprints(specs, _registry())
-    assert [got[s.job_id] for s in specs] == ["0.1", "0.1+7", None]
+    got = current_fingerprints(specs, _registry(), doubles.datasets())
+    assert [got[s.job_id] for s in specs] == [Fingerprint("0.1"), Fingerprint("0.1+7"),
+                                              Fingerprint(None)]
 
 
 def test_a_version_1_store_gains_the_column_and_reads_its_versions(tmp_path):
@@ -119,12 +123,56 @@ def test_a_version_1_store_gains_the_column_and_reads_its_versions(tmp_path):
     path = res / "results.sqlite"
     with sqlite3.connect(path) as con:  # what a version-1 file looked like
         con.execute("ALTER TABLE jobs DROP COLUMN fingerprint")
+        con.execute("ALTER TABLE jobs DROP COLUMN data_fingerprint")
         con.execute("PRAGMA user_version=1")
     store = ResultsStore(res)
-    assert set(store.fingerprints().values()) == {"0.1"}  # from estimator_version
+    assert set(store.fingerprints().values()) == {Fingerprint("0.1")}  # estimator_version
     with sqlite3.connect(path) as con:
         assert con.execute("PRAGMA user_version").fetchone()[0] == 2
     again = run_sweep(dataset="tiny", estimators=["unseeded"], results=res, jobs=1,
                       timeout_s=120, params=[f"marker_dir={marks}"],
                       estimator_registry=_registry(), dataset_registry=doubles.datasets())
     assert (again.n_skipped, again.n_stale) == (2, 0)
+
+
+def test_rows_made_on_other_simulated_data_are_run_again(tmp_path):
+    version, marks, res = tmp_path / "data-version", tmp_path / "marks", tmp_path / "res"
+    marks.mkdir()
+    version.write_text("sim.1")
+
+    def sweep(**kw):
+        return run_sweep(dataset=f"versioned-tiny:{version}", estimators=["unseeded"],
+                         results=res, params=[f"marker_dir={marks}"], jobs=2, timeout_s=120,
+                         estimator_registry=_registry(), dataset_registry=doubles.datasets(),
+                         **kw)
+
+    assert sweep().n_done == 2
+    assert {r["data_fingerprint"] for r in ResultsStore(res).rows()} == {"sim.1"}
+    assert sweep().n_skipped == 2
+    version.write_text("sim.2")  # the simulator changed: the stored rows describe other data
+    assert sweep(keep_stale=True).n_skipped == 2
+    again = sweep()
+    assert (again.n_done, again.n_stale) == (2, 2)
+    assert {r["data_fingerprint"] for r in ResultsStore(res).rows()} == {"sim.2"}
+    assert len(doubles.markers(marks)) == 4
+
+
+def test_the_simulator_fingerprints_its_sequences_by_its_code():
+    from vio_bench.datasets.synthetic.dataset import SyntheticDataset
+    from vio_bench.datasets.synthetic.frame_cache import render_fingerprint
+
+    ds = SyntheticDataset()
+    assert ds.fingerprint("test-0") == f"simulator.{render_fingerprint()}"
+    with pytest.raises(Exception, match="bad synthetic sequence name"):
+        ds.fingerprint("nope")
+
+
+def test_semireal_sequences_are_fingerprinted_by_the_renderer(tmp_path):
+    from vio_bench.core.errors import ConfigError
+    from vio_bench.datasets.semireal import SemirealDataset
+    from vio_bench.datasets.synthetic.frame_cache import render_fingerprint
+
+    ds = SemirealDataset({"V1_01_easy": tmp_path})
+    assert ds.fingerprint("V1_01_easy").endswith(f".{render_fingerprint()}")
+    with pytest.raises(ConfigError, match="unknown semireal sequence"):
+        ds.fingerprint("V2")

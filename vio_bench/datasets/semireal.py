@@ -166,6 +166,18 @@ class SemirealDataset:
             world_seed=_number(o, "seed", 0, int), margin_m=_number(o, "margin",
                                                                    DEFAULT_MARGIN_M))
 
+    def fingerprint(self, name: str) -> str:
+        """The renderer's code version and this module's (the real streams are read as they
+        are on disk): a result stored under another one was made on other frames."""
+        import hashlib
+
+        from vio_bench.datasets.synthetic.frame_cache import render_fingerprint
+
+        if name not in self.sequences:
+            raise ConfigError(f"unknown semireal sequence '{name}'")
+        own = hashlib.sha256(Path(__file__).read_bytes()).hexdigest()[:16]
+        return f"semireal.{own}.{render_fingerprint()}"
+
 
 def open_semireal_dataset(arg: str | None) -> SemirealDataset:
     """The ``semireal`` plugin: ``--dataset semireal:PATH[?gt=..&rate=..&scale=..&seed=..&

@@ -1,8 +1,9 @@
 """``run_sweep``: the one library function behind ``vio-bench run``.
 
 It expands the grid, skips the jobs the store already has as done (and, unless asked, those
-that failed) by the estimator as it is now (a row made by another version of the estimator or
-its weights is *stale* and is run again: :mod:`vio_bench.runner.fingerprint`), runs the rest
+that failed) by the estimator and on the data as they are now (a row made by another version
+of the estimator or its weights, or on other simulated data, is *stale* and is run again:
+:mod:`vio_bench.runner.fingerprint`), runs the rest
 on an executor, and writes one row per job plus the estimated
 trajectory as a TUM file (``RESULTS/trajectories/<job_id>.tum``) and the job's output
 (``RESULTS/logs/<job_id>.log``). Registries can be injected, so tests and other programs can
@@ -199,9 +200,9 @@ def run_sweep(
         timeout_s: per-job wall-clock limit, s.
         rerun_failed: run jobs again whose stored row is ``failed``.
         keep_stale: keep stored rows made by another version of the estimator (another
-            ``version``, or for a learned estimator other weights) instead of running those
-            jobs again; by default they are run again and their rows replaced, whatever the
-            new outcome.
+            ``version``, or for a learned estimator other weights) or on other simulated data
+            (another version of the simulator) instead of running those jobs again; by
+            default they are run again and their rows replaced, whatever the new outcome.
         divergence_fraction, divergence_floor_m: a finished job fails as diverged when
             ``ate_posyaw > max(divergence_fraction * path_length, divergence_floor_m)``.
         frame_cache: before running, let the dataset prepare every sequence that two or more
@@ -230,7 +231,7 @@ def run_sweep(
     stale: set[str] = set()
     if stored and not keep_stale:
         kept = [j for j in grid if j.job_id in stored]
-        stale = stale_jobs(current_fingerprints(kept, estimator_registry),
+        stale = stale_jobs(current_fingerprints(kept, estimator_registry, dataset_registry),
                            store.fingerprints(stored))
         _log_stale(stale, grid, store)
     todo = [j for j in grid if stored.get(j.job_id) not in skip or j.job_id in stale]
@@ -346,9 +347,9 @@ def _log_stale(stale: set[str], grid: Sequence[JobSpec], store: ResultsStore) ->
 
     stored = store.fingerprints(stale)
     per: Counter[tuple[str, str]] = Counter(
-        (j.estimator, str(stored.get(j.job_id))) for j in grid if j.job_id in stale)
+        (j.estimator, stored[j.job_id].describe()) for j in grid if j.job_id in stale)
     for (name, old), n in sorted(per.items()):
-        log.warning("%s: %d stored row(s) made by %s, not the installed version; running "
+        log.warning("%s: %d stored row(s) made by %s, not what is installed now; running "
                     "them again (--keep-stale keeps them)", name, n, old)
 
 
@@ -382,6 +383,7 @@ def _store_outcome(
         peak_rss_mb=outcome.peak_rss_mb,
         estimator_version=res.estimator_version,
         fingerprint=res.fingerprint,
+        data_fingerprint=res.data_fingerprint,
         versions=res.versions,
         git_rev=git_rev,
         run_id=run_id,

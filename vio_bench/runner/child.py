@@ -33,7 +33,7 @@ import numpy as np
 
 from vio_bench.core.errors import EstimatorFailure
 from vio_bench.core.jsonutil import jsonable
-from vio_bench.runner.fingerprint import estimator_fingerprint
+from vio_bench.runner.fingerprint import dataset_fingerprint, estimator_fingerprint
 from vio_bench.runner.grid import JobSpec
 from vio_bench.runner.params import effective_params
 
@@ -80,6 +80,7 @@ class ChildResult:
         estimator_version: the estimator's ``version``.
         fingerprint: the estimator's fingerprint for the job's parameters
             (:func:`~vio_bench.runner.fingerprint.estimator_fingerprint`).
+        data_fingerprint: the dataset's fingerprint of the sequence, if it has one.
         versions: package name -> version.
         extras: the estimator's extras, JSON-ready.
         timing: ``{"harness": {...}, "estimator": {...}}`` named wall times, s.
@@ -98,6 +99,7 @@ class ChildResult:
     sequence_duration_s: float | None = None
     estimator_version: str | None = None
     fingerprint: str | None = None
+    data_fingerprint: str | None = None
     versions: dict[str, str] = field(default_factory=dict)
     extras: dict[str, Any] = field(default_factory=dict)
     timing: dict[str, Any] = field(default_factory=dict)
@@ -215,6 +217,10 @@ def run_payload(payload: JobPayload) -> ChildResult:
                            traceback=traceback.format_exc())
     duration = float(seq.duration_s)
     common: dict[str, Any] = {"sequence_duration_s": duration, "perturbation_draws": draws}
+    try:
+        common["data_fingerprint"] = dataset_fingerprint(dataset, spec.sequence)
+    except Exception as exc:  # it loaded, so this is only a missing record
+        log.debug("no data fingerprint for %s: %s", spec.label(), exc)
 
     try:
         t0 = time.perf_counter()

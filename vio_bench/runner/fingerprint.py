@@ -1,23 +1,49 @@
-"""Estimator fingerprints: what, besides a job's spec, decides the estimator's result.
+"""Fingerprints: what, besides a job's spec, decides its result.
 
 A job's id names the dataset, sequence, estimator, parameter overrides, perturbation and seed,
-but not the estimator's code or the weights file a learned estimator loads. The fingerprint
-closes that gap: it is the estimator's ``version``, or what its optional
-``fingerprint(params)`` returns (the learned estimators add the checkpoint's sha256). Each row
-records the fingerprint it was made with; a sweep reruns a stored job whose fingerprint
-differs from the estimator's current one (a *stale* row) instead of silently keeping it.
+but not the estimator's code, the weights file a learned estimator loads, or the code that
+simulates a synthetic sequence. Fingerprints close that gap:
+
+- the estimator's: its ``version``, or what its optional ``fingerprint(params)`` returns (the
+  learned estimators add the checkpoint's sha256);
+- the data's: what the dataset's optional ``fingerprint(name)`` returns (the simulator's code
+  hash; datasets read from disk have none).
+
+Each row records both; a sweep reruns a stored job whose fingerprint differs from the current
+one (a *stale* row) instead of silently keeping it. An unknown fingerprint (none recorded, or
+none computable now) never makes a row stale.
 """
 
 from __future__ import annotations
 
 import logging
 from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
 from typing import Any
 
 from vio_bench.runner.grid import JobSpec, canonical_json
 from vio_bench.runner.params import effective_params
 
 log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class Fingerprint:
+    """A job's fingerprints; ``None`` where unknown."""
+
+    estimator: str | None = None
+    data: str | None = None
+
+    def differs(self, other: Fingerprint) -> bool:
+        """True when a fingerprint known on both sides differs."""
+        return any(a is not None and b is not None and a != b
+                   for a, b in ((self.estimator, other.estimator), (self.data, other.data)))
+
+    def describe(self) -> str:
+        parts = [self.estimator or "unknown version"]
+        if self.data:
+            parts.append(f"data {self.data}")
+        return ", ".join(parts)
 
 
 def estimator_fingerprint(est: Any, params: Mapping[str, Any]) -> str:
@@ -32,48 +58,68 @@ def estimator_fingerprint(est: Any, params: Mapping[str, Any]) -> str:
     return str(est.version)
 
 
-def current_fingerprints(grid: Iterable[JobSpec], estimator_registry: Any = None
-                         ) -> dict[str, str | None]:
-    """``{job_id: fingerprint}`` of the estimators as installed now.
+def dataset_fingerprint(dataset: Any, name: str) -> str | None:
+    """The dataset's fingerprint of sequence ``name``, ``None`` when it offers none.
 
-    One estimator instance per name and one call per distinct parameter set; a job whose
-    estimator cannot be created or fingerprinted maps to ``None`` (unknown: its stored row,
-    if any, is kept, and the job's own run reports the problem).
+    Raises:
+        whatever the dataset's ``fingerprint`` raises (e.g. an unknown sequence).
+    """
+    custom = getattr(dataset, "fingerprint", None)
+    return str(custom(name)) if callable(custom) else None
+
+
+def current_fingerprints(grid: Iterable[JobSpec], estimator_registry: Any = None,
+                         dataset_registry: Any = None) -> dict[str, Fingerprint]:
+    """``{job_id: fingerprint}`` of the estimators and datasets as installed now.
+
+    One estimator (dataset) instance per name (spec) and one call per distinct parameter set
+    (sequence); what cannot be created or fingerprinted is unknown (``None``): its stored row,
+    if any, is kept, and the job's own run reports the problem.
     """
     from vio_bench import registry
 
-    reg = estimator_registry or registry.default_estimators()
+    est_reg = estimator_registry or registry.default_estimators()
+    ds_reg = dataset_registry or registry.default_datasets()
     made: dict[str, Any] = {}
+    opened: dict[str, Any] = {}
     by_params: dict[tuple[str, str], str | None] = {}
-    out: dict[str, str | None] = {}
+    by_sequence: dict[tuple[str, str], str | None] = {}
+    out: dict[str, Fingerprint] = {}
     for spec in grid:
         key = (spec.estimator, canonical_json(spec.params_dict()))
         if key not in by_params:
-            by_params[key] = _fingerprint_or_none(spec, made, reg)
-        out[spec.job_id] = by_params[key]
+            by_params[key] = _or_none(spec, lambda s=spec: _estimator(s, made, est_reg))
+        seq = (spec.dataset, spec.sequence)
+        if seq not in by_sequence:
+            by_sequence[seq] = _or_none(spec, lambda s=spec: _data(s, opened, ds_reg))
+        out[spec.job_id] = Fingerprint(by_params[key], by_sequence[seq])
     return out
 
 
-def _fingerprint_or_none(spec: JobSpec, made: dict[str, Any], reg: Any) -> str | None:
+def _estimator(spec: JobSpec, made: dict[str, Any], reg: Any) -> str:
+    if spec.estimator not in made:
+        made[spec.estimator] = reg.create(spec.estimator)
+    est = made[spec.estimator]
+    return estimator_fingerprint(
+        est, effective_params(est.default_params(), spec.params_dict(), spec.seed))
+
+
+def _data(spec: JobSpec, opened: dict[str, Any], reg: Any) -> str | None:
+    if spec.dataset not in opened:
+        opened[spec.dataset] = reg.open(spec.dataset)
+    return dataset_fingerprint(opened[spec.dataset], spec.sequence)
+
+
+def _or_none(spec: JobSpec, compute: Any) -> str | None:
     try:
-        if spec.estimator not in made:
-            made[spec.estimator] = reg.create(spec.estimator)
-        est = made[spec.estimator]
-        return estimator_fingerprint(
-            est, effective_params(est.default_params(), spec.params_dict(), spec.seed))
+        return compute()
     except Exception as exc:  # noqa: BLE001 - the job itself reports it
         log.debug("no fingerprint for %s: %s", spec.label(), exc)
         return None
 
 
-def stale_jobs(current: Mapping[str, str | None], stored: Mapping[str, str | None]
+def stale_jobs(current: Mapping[str, Fingerprint], stored: Mapping[str, Fingerprint]
                ) -> set[str]:
-    """Ids of the stored jobs whose recorded fingerprint differs from the current one.
-
-    ``stored`` maps job ids to the fingerprint their row records (``None`` when the row has
-    none, e.g. it failed before the estimator was created: such rows are not stale).
-    """
-    return {
-        job_id for job_id, fp in stored.items()
-        if fp is not None and current.get(job_id) is not None and current[job_id] != fp
-    }
+    """Ids of the stored jobs whose recorded fingerprint differs from the current one."""
+    return {job_id for job_id, fp in stored.items()
+            if job_id in current and current[job_id].differs(fp)}

@@ -7,8 +7,9 @@ moment leaves a consistent file: a ``done`` row is never reverted or duplicated,
 only by a new result of the same job (:meth:`ResultsStore.record` with ``replace_done``, for a
 row made by another version of the estimator: :mod:`vio_bench.runner.fingerprint`).
 
-Schema versions: 1 had no ``fingerprint`` column; a version-1 file gains it (empty) when this
-version opens it, and its rows' fingerprints read as their ``estimator_version``.
+Schema versions: 1 had no ``fingerprint`` and ``data_fingerprint`` columns; a version-1 file
+gains them (empty) when this version opens it; its rows' estimator fingerprints read as their
+``estimator_version``, their data fingerprints as unknown.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from vio_bench.core.errors import ConfigError
+from vio_bench.runner.fingerprint import Fingerprint
 from vio_bench.runner.grid import JobSpec, canonical_json
 
 SCHEMA_VERSION = 2
@@ -63,6 +65,7 @@ CREATE TABLE IF NOT EXISTS jobs (
     peak_rss_mb REAL,
     estimator_version TEXT,
     fingerprint TEXT,
+    data_fingerprint TEXT,
     versions_json TEXT,
     git_rev TEXT,
     started_at TEXT,
@@ -136,6 +139,8 @@ class ResultRow:
         estimator_version: the estimator's ``version``.
         fingerprint: the estimator's fingerprint for the job's parameters (its version, plus
             e.g. the weights' hash: :func:`~vio_bench.runner.fingerprint.estimator_fingerprint`).
+        data_fingerprint: the dataset's fingerprint of the sequence (the simulator's code
+            version), or ``None`` when the dataset has none.
         versions: package name -> version (vio-bench, numpy, the estimator's package, ...).
         git_rev: ``git rev-parse HEAD`` of the project's source tree, or ``None``.
         run_id: the ``vio-bench run`` invocation that produced the row.
@@ -157,6 +162,7 @@ class ResultRow:
     peak_rss_mb: float | None = None
     estimator_version: str | None = None
     fingerprint: str | None = None
+    data_fingerprint: str | None = None
     versions: Mapping[str, str] = field(default_factory=dict)
     git_rev: str | None = None
     run_id: str | None = None
@@ -201,8 +207,9 @@ class ResultsStore:
             con.execute("PRAGMA journal_mode=WAL")
             con.executescript(_SCHEMA)
             columns = {r["name"] for r in con.execute("PRAGMA table_info(jobs)")}
-            if "fingerprint" not in columns:  # a version-1 store
-                con.execute("ALTER TABLE jobs ADD COLUMN fingerprint TEXT")
+            for column in ("fingerprint", "data_fingerprint"):  # a version-1 store
+                if column not in columns:
+                    con.execute(f"ALTER TABLE jobs ADD COLUMN {column} TEXT")
             con.execute(f"PRAGMA user_version={SCHEMA_VERSION}")
 
     @property
@@ -259,14 +266,15 @@ class ResultsStore:
             out = {k: v for k, v in out.items() if k in wanted}
         return out
 
-    def fingerprints(self, job_ids: Iterable[str] | None = None) -> dict[str, str | None]:
+    def fingerprints(self, job_ids: Iterable[str] | None = None) -> dict[str, Fingerprint]:
         """``{job_id: fingerprint}`` of the stored jobs (restricted to ``job_ids`` if given);
-        a row without one (written by schema version 1) gives its ``estimator_version``."""
+        a row without an estimator fingerprint (written by schema version 1) gives its
+        ``estimator_version``."""
         with self._connect() as con:
             rows = con.execute(
-                "SELECT job_id, COALESCE(fingerprint, estimator_version) AS fp FROM jobs"
-            ).fetchall()
-        out = {r["job_id"]: r["fp"] for r in rows}
+                "SELECT job_id, COALESCE(fingerprint, estimator_version) AS fp, "
+                "data_fingerprint FROM jobs").fetchall()
+        out = {r["job_id"]: Fingerprint(r["fp"], r["data_fingerprint"]) for r in rows}
         if job_ids is not None:
             wanted = set(job_ids)
             out = {k: v for k, v in out.items() if k in wanted}
@@ -332,6 +340,7 @@ class ResultsStore:
             "peak_rss_mb": row.peak_rss_mb,
             "estimator_version": row.estimator_version,
             "fingerprint": row.fingerprint,
+            "data_fingerprint": row.data_fingerprint,
             "versions_json": _dumps(dict(row.versions)),
             "git_rev": row.git_rev,
             "started_at": row.started_at,

@@ -156,6 +156,14 @@ class SyntheticDataset:
             image_noise_std=o.image_noise_std, distortion=o.distortion,
         )
 
+    def fingerprint(self, name: str) -> str:
+        """The simulator's code version (the hash of the generating and rendering modules'
+        source): a result stored for ``name`` under another one was made on other data."""
+        from vio_bench.datasets.synthetic.frame_cache import render_fingerprint
+
+        self.resolve(name)  # a bad name raises here as in load
+        return f"simulator.{render_fingerprint()}"
+
     def prepare(self, name: str) -> bool:
         """Render sequence ``name``'s frames once into the on-disk frame cache, so that the
         jobs of a sweep map them instead of each rendering them again; False when the cache
