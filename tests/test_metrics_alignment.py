@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 
 from vio_bench.core import Trajectory, sec_to_ns, so3
 from vio_bench.metrics import Alignment, MetricError, align, apply_similarity, ate
-from vio_bench.metrics.alignment import rot_z
+from vio_bench.metrics.alignment import rot_z, yaw_alignment
 
 
 def smooth_trajectory(seed: int, n: int = 400) -> Trajectory:
@@ -187,3 +187,39 @@ def test_posyaw_of_a_constant_estimate_is_translation_only():
     res = ate(est, ref, alignment="posyaw")
     spread = np.sqrt(np.mean(np.sum((p_ref - p_ref.mean(axis=0)) ** 2, axis=1)))
     assert res.trans.rmse == pytest.approx(spread, rel=1e-12)
+
+
+def test_a_hovering_reference_does_not_fix_the_posyaw_yaw(caplog):
+    # 95 frames of a vehicle standing still (as the first seconds of EuRoC V1_01): the
+    # reference jitters by millimetres, the estimate drifts by centimetres in one direction
+    from vio_bench.metrics import evaluate
+
+    n = 95
+    t_ns = sec_to_ns(np.arange(n) / 20.0)
+    q = so3.rotvec_to_quat(np.tile([0.0, 0.0, 0.4], (n, 1)))
+    drift = np.linspace(0, 1, n)[:, None] * np.array([0.05, 0.02, 0.0])
+    fitted_yaw_deg = []
+    for seed in range(6):
+        rng = np.random.default_rng(seed)
+        ref = Trajectory(t_ns, np.array([1.0, 2.0, 0.8]) + rng.normal(0, 0.003, (n, 3)), q)
+        est = Trajectory(t_ns, ref.p + drift + rng.normal(0, 0.003, (n, 3)), q)
+        caplog.clear()
+        with caplog.at_level("WARNING", logger="vio_bench.metrics.alignment"):
+            m = evaluate(est, ref)
+        assert "under the 0.10 m needed to fix the yaw" in caplog.text
+        assert m["are_posyaw_deg"] == pytest.approx(0.0, abs=1e-9)  # the headings agree
+        centred = (est.p - est.p.mean(0)) - (ref.p - ref.p.mean(0))
+        assert m["ate_posyaw"] == pytest.approx(np.sqrt(np.mean(np.sum(centred**2, axis=1))))
+        R_fit, _ = yaw_alignment(est.p, ref.p, min_spread_m=0.0)
+        fitted_yaw_deg.append(np.degrees(np.arctan2(R_fit[1, 0], R_fit[0, 0])))
+    # fitting the yaw on such positions turns the estimate by whatever the noise says
+    assert np.ptp(fitted_yaw_deg) > 10.0, fitted_yaw_deg
+
+
+def test_a_reference_that_moves_enough_fits_the_yaw(caplog):
+    ref = Trajectory(REF.t_ns, 0.02 * REF.p, REF.q_xyzw)  # a few decimetres of motion
+    est = apply_similarity(ref, rot_z(0.3), np.array([1.0, -2.0, 0.5]))
+    with caplog.at_level("WARNING", logger="vio_bench.metrics.alignment"):
+        res = align(est, ref, Alignment.POSYAW)
+    assert "needed to fix the yaw" not in caplog.text
+    np.testing.assert_allclose(res.trajectory.p, ref.p, atol=1e-9)

@@ -8,7 +8,12 @@ All methods solve ``p_ref ≈ s R p_est + t`` in least squares over matched posi
   a visual-inertial system cannot observe (roll and pitch are fixed by gravity). The yaw is
   closed form: with ``H = Σ (p_est,i - mean)(p_ref,i - mean)^T``, the angle maximising
   ``trace(Rz(θ) H)`` is ``θ = atan2(H01 - H10, H00 + H11)`` (the rpg_trajectory_evaluation
-  definition).
+  definition). When the fitted reference positions have less horizontal spread (RMS distance
+  from their mean in x-y) than :data:`POSYAW_MIN_SPREAD_M`, the positions cannot fix the yaw
+  (a hovering or parked vehicle: any centimetre of estimate error then turns the fit by tens
+  of degrees), so the yaw is kept at zero — the estimate's own heading, which every estimator
+  starts from the reference's — and a warning says so. The same happens when the estimate
+  itself does not move (every yaw fits equally well).
 - ``none``: the identity.
 
 ``n_to_align`` restricts the fit to the first ``n`` matched poses (evo's ``n_to_align``;
@@ -24,6 +29,7 @@ each pose becomes ``R @ R_est_X``, its position ``s R p + t``). Inputs are never
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 from enum import StrEnum
 
@@ -33,7 +39,11 @@ from vio_bench.core import so3
 from vio_bench.core.trajectory import Trajectory
 from vio_bench.metrics.common import MetricError, check_same_length
 
+log = logging.getLogger(__name__)
+
 _DEGENERATE_REL = 1e-12
+#: Smallest horizontal RMS spread (m) of the reference positions that fixes a posyaw yaw.
+POSYAW_MIN_SPREAD_M = 0.1
 
 
 class Alignment(StrEnum):
@@ -155,12 +165,16 @@ def rot_z(theta: float) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
-def yaw_alignment(src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def yaw_alignment(
+    src: np.ndarray, dst: np.ndarray, *, min_spread_m: float = POSYAW_MIN_SPREAD_M
+) -> tuple[np.ndarray, np.ndarray]:
     """Least-squares 4-DoF transform ``dst ≈ Rz(θ) src + t``.
 
     Args:
         src: ``(N, 3)`` estimate positions, ``N >= 2``.
         dst: ``(N, 3)`` reference positions.
+        min_spread_m: below this horizontal RMS spread of ``dst`` the yaw is not fitted but
+            kept at zero (see the module docstring); 0 always fits it.
 
     Returns:
         ``(R (3, 3), t (3,))`` with ``R`` a rotation about z.
@@ -174,12 +188,19 @@ def yaw_alignment(src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray, np.ndar
     mean_x = x.mean(axis=0)
     mean_y = y.mean(axis=0)
     H = (x - mean_x).T @ (y - mean_y)
-    try:
-        yaw = best_yaw(H)
-    except MetricError:
-        # Every yaw fits equally well (e.g. an estimate that never moves, the zero-motion
-        # floor): the least-squares solution is not unique, so keep the estimate's heading.
+    spread = float(np.sqrt(np.mean(np.sum((y[:, :2] - mean_y[:2]) ** 2, axis=1))))
+    if spread < min_spread_m:
+        log.warning("posyaw alignment: the reference moves %.3f m (horizontal RMS spread of "
+                    "%d poses), under the %.2f m needed to fix the yaw; the yaw is kept at "
+                    "zero (translation-only alignment)", spread, x.shape[0], min_spread_m)
         yaw = 0.0
+    else:
+        try:
+            yaw = best_yaw(H)
+        except MetricError:
+            # Every yaw fits equally well (e.g. an estimate that never moves, the zero-motion
+            # floor): the least-squares solution is not unique, so keep the estimate's heading.
+            yaw = 0.0
     R = rot_z(yaw)
     return R, mean_y - R @ mean_x
 
