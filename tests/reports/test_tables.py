@@ -216,3 +216,20 @@ def test_has_perturbed_runs(tmp_path):
     assert not build_table(s.path, "sync").has_perturbed_runs
     _add(s, "a", "unsync", 0, status="failed")
     assert build_table(s.path, "sync").has_perturbed_runs
+
+
+def test_a_plain_run_and_a_zero_sweep_value_count_once(tmp_path):
+    # "none" from a plain run and "rot=0deg" from a later sweep are the same experiment
+    s = ResultsStore(tmp_path)
+    for seed in range(3):
+        _add(s, "a", "none", seed, 0.1)
+        _add(s, "a", "none", seed, 0.1, seq="s1")
+    for seed in range(3):
+        _add(s, "a", "rot=0deg", seed, 0.2)  # finished later: the row kept for s0
+        _add(s, "a", "dt=0ms", seed, 0.3)
+    t = build_table(s.path, "calibration")
+    cell = t.cell("a", "rot=0")
+    assert cell.n_runs == 6  # 2 sequences x 3 seeds, not 9
+    assert sorted(cell.values) == pytest.approx([0.1, 0.1, 0.1, 0.2, 0.2, 0.2])
+    sync = build_table(s.path, "sync").cell("a", "dt=0")
+    assert sync.n_runs == 6 and sorted(sync.values) == pytest.approx([0.1] * 3 + [0.3] * 3)

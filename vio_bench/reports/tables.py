@@ -337,6 +337,8 @@ def build_table(
             f"unknown metric '{metric}'; the store has: {', '.join(sorted(known_metrics))}")
     cells: dict[tuple[str, str], Cell] = {}
     used: list[dict[str, Any]] = []
+    for key in groups:
+        groups[key] = _one_per_experiment(groups[key])
     for key, members in groups.items():
         values, n_failed, n_missing = [], 0, 0
         job_ids = tuple(r["job_id"] for r in members)
@@ -368,6 +370,22 @@ def build_table(
         n_rows_used=len(used),
         datasets=tuple(sorted({r["dataset"] for r in used})),
     )
+
+
+def _one_per_experiment(members: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The rows of one cell, one per experiment (sequence, seed, parameters): specs that
+    differ in text but not in effect (``none`` and ``rot=0deg`` in the 0° column, from a plain
+    run and a sweep) are one experiment, counted once — its most recently finished row."""
+    import json
+
+    latest: dict[tuple[Any, ...], dict[str, Any]] = {}
+    for r in members:
+        key = (r["sequence"], r["seed"], json.dumps(r.get("params") or {}, sort_keys=True))
+        kept = latest.get(key)
+        if kept is None or str(r.get("finished_at") or "") > str(kept.get("finished_at") or ""):
+            latest[key] = r
+    chosen = {id(r) for r in latest.values()}
+    return [r for r in members if id(r) in chosen]
 
 
 def render(table: Table, fmt: str = "md", precision: int = 2, *, counts: bool = False) -> str:
