@@ -394,12 +394,17 @@ def test_params_are_documented_and_checked():
         EkfWeiss().run(None, {"vo_sigma_pos_rel": -0.1})  # type: ignore[arg-type]
 
 
-def test_real_euroc_segment_gives_a_pose_per_frame(euroc_v101):
+def test_real_euroc_segment_gives_a_pose_per_frame(euroc_v101, caplog):
     from vio_bench.datasets.euroc import read_euroc
 
     seq = read_euroc(euroc_v101, groundtruth="groundtruth/vicon2gt_20hz.csv")
     for est in (EkfWeiss(), EkfWeissCalib()):
-        out = est.run(seq, {})
+        caplog.clear()
+        with caplog.at_level("WARNING"):
+            out = est.run(seq, {})
+        # the MAV sits still: the odometry never starts, and the log says what that means
+        assert out.extras["n_updates"] == 0
+        assert "the estimate is the IMU propagation alone" in caplog.text
         assert out.status == "ok"
         np.testing.assert_array_equal(out.trajectory.t_ns, seq.camera_t_imu_ns())
         assert out.trajectory.is_finite()

@@ -101,18 +101,15 @@ def test_params_are_prefixed_and_checked():
         VoMono().run(None, {"vo_pnp_min_inliers": "many"})  # type: ignore[arg-type]
 
 
-def test_real_euroc_segment_gives_a_pose_per_frame(euroc_v101):
+def test_real_euroc_segment_without_parallax_is_a_failure_not_a_held_pose(euroc_v101):
+    # the MAV sits still in these 4.7 s: no parallax, so no session starts; holding the
+    # initial pose would score as the best row of a table (it is zero-motion's answer)
+    from vio_bench.core.errors import EstimatorFailure
     from vio_bench.datasets.euroc import read_euroc
 
     seq = read_euroc(euroc_v101, groundtruth="groundtruth/vicon2gt_20hz.csv")
-    out = VoMono().run(seq, {})
-    np.testing.assert_array_equal(out.trajectory.t_ns, seq.camera_t_imu_ns())
-    assert out.trajectory.is_finite()
-    # the MAV sits still in these 4.7 s: no parallax, so no session starts and the initial
-    # pose is held
-    assert out.extras["n_sessions"] == 0
-    held = np.repeat(out.trajectory.p[:1], len(seq.camera), 0)
-    np.testing.assert_allclose(out.trajectory.p, held)
+    with pytest.raises(EstimatorFailure, match="never initialised: no pose in 95 frames"):
+        VoMono().run(seq, {})
 
 
 # on a simulated flight ------------------------------------------------------------------

@@ -304,6 +304,10 @@ class _Run:
             T_W_B = T_W_C @ T_C_I_nom
             out.add(ev.t_ns, T_W_B[:3, :3], T_W_B[:3, 3])
             self.timing["filter"] += time.perf_counter() - tic
+        if ekf.n_updates == 0:
+            log.warning("%s: no odometry pose was fused (%d frames without one, %d rejected): "
+                        "the estimate is the IMU propagation alone (extras: n_updates = 0)",
+                        self.seq.id, self.n_no_vo, ekf.n_rejected)
         return out.estimate(self._extras(), self.timing)
 
     def _fuse(self, res: Any, t_ns: int) -> None:

@@ -78,7 +78,8 @@ class VoMono:
             ``vo``.
 
         Raises:
-            EstimatorFailure: no ground truth, or ground truth not covering the first session.
+            EstimatorFailure: no ground truth, ground truth not covering the first session, or
+                an odometry that never initialised.
         """
         p = merge_params(self.default_params(), params, self.name)
         init = initialise(seq, p["init"])
@@ -123,6 +124,10 @@ class VoMono:
             history.pop(ev.index - 4 * vo.params.init_max_frames, None)
             T_W_I = T_W_C @ T_C_I
             out.add(ev.t_ns, T_W_I[:3, :3], T_W_I[:3, 3])
+        if n_sessions == 0:
+            raise EstimatorFailure(
+                f"the odometry never initialised: no pose in {len(out)} frames (too little "
+                "parallax between the first frames?)")
         extras = {
             "initial_state": init.as_extras(),
             "scale_source": "groundtruth-first-baseline",
