@@ -130,6 +130,7 @@ def plugin_env(tmp_path) -> dict[str, str]:
         "raiser = runner_doubles:Raiser\n"
         "[vio_bench.datasets]\n"
         "tiny = runner_doubles:open_tiny\n"
+        "fragile-tiny = runner_doubles:open_fragile_tiny\n"
     )
     env = os.environ.copy()
     env["PYTHONPATH"] = os.pathsep.join(
@@ -163,6 +164,25 @@ def test_run_table_and_rerun_through_installed_plugins(tmp_path, plugin_env):
     info = _cli(plugin_env, "data", "info", "tiny/walk-0")
     assert info.returncode == 0, info.stderr
     assert "tiny/walk-0" in info.stdout
+
+
+def test_run_exits_1_when_inputs_fail_and_0_once_they_load(tmp_path, plugin_env):
+    state = tmp_path / "state"
+    state.write_text("corrupt")
+    args = ["run", "--dataset", f"fragile-tiny:{state}", "--sequences", "walk-0",
+            "--estimators", "noisy-truth,raiser", "--jobs", "2", "--results",
+            str(tmp_path / "res")]
+    broken = _cli(plugin_env, *args)
+    assert broken.returncode == 1, broken.stderr
+    assert "2 job(s) did not run: their input failed" in broken.stderr
+    assert "'gyro_x'" in broken.stderr  # the reason, as the progress lines print it
+    state.write_text("ok")
+    fixed = _cli(plugin_env, *args)  # retried without --rerun-failed
+    assert fixed.returncode == 0, fixed.stderr  # the raiser's own failure is a result
+    assert "2 job(s): 1 done, 1 failed, 0 already in the store" in fixed.stdout
+    unknown = _cli(plugin_env, "run", "--sequences", "nosuch", "--estimators", "zero-motion",
+                   "--results", str(tmp_path / "res2"))
+    assert unknown.returncode != 0 and "bad synthetic sequence name 'nosuch'" in unknown.stderr
 
 
 def test_eval_and_info_on_real_euroc_files(euroc_v101):

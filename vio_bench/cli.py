@@ -133,6 +133,12 @@ def run(
         f"{summary.n_jobs} job(s): {summary.n_done} done, {summary.n_failed} failed, "
         f"{summary.n_skipped} already in the store; results in {summary.store_path}"
     )
+    if summary.n_input_failed:
+        typer.echo(
+            f"{summary.n_input_failed} job(s) did not run: their input failed (the sequence "
+            "did not load, or the perturbation or the estimator could not be made; reasons "
+            "above); fix it and run the same command again, they are retried", err=True)
+        raise typer.Exit(1)
 
 
 class _ProgressPrinter:

@@ -62,7 +62,9 @@ class Dataset(Protocol):
 
     Optional: ``prepare(name) -> bool``, called by the runner once per sequence before a sweep
     runs several jobs on it (the simulator renders its frames into a cache there); datasets
-    without it are read by each job as usual. Optional: ``fingerprint(name) -> str``, the
+    without it are read by each job as usual. Optional: ``check_name(name)``, raising
+    ``ConfigError`` for a name ``load`` would refuse (a sweep checks every name it is given
+    before any job starts). Optional: ``fingerprint(name) -> str``, the
     version of what generates the sequence's data (the simulator's code): the results store
     reruns jobs whose rows were made on data of another fingerprint.
     """

@@ -117,6 +117,28 @@ def open_versioned_tiny(arg: str | None) -> VersionedTiny:
     return VersionedTiny(arg)
 
 
+class FragileTiny(TinyDataset):
+    """The tiny sequences, unreadable while the file ``arg`` names says ``corrupt`` (as a
+    dataset folder with a broken file the user then repairs)."""
+
+    name = "fragile-tiny"
+
+    def __init__(self, arg: str | None = None) -> None:
+        super().__init__(None)
+        self.state_file = Path(arg or "")
+
+    def load(self, name: str) -> Sequence:
+        if self.state_file.read_text().strip() == "corrupt":
+            from vio_bench.core.errors import DataFormatError
+
+            raise DataFormatError(self.state_file, "expected a number", line=3, field="gyro_x")
+        return super().load(name)
+
+
+def open_fragile_tiny(arg: str | None) -> FragileTiny:
+    return FragileTiny(arg)
+
+
 def _frame_poses(seq: Sequence) -> Trajectory:
     gt = seq.groundtruth.trajectory
     t = seq.camera_t_imu_ns()
@@ -332,6 +354,7 @@ def datasets() -> DatasetRegistry:
     reg = DatasetRegistry()
     reg.register("tiny", open_tiny, "tests")
     reg.register("versioned-tiny", open_versioned_tiny, "tests")
+    reg.register("fragile-tiny", open_fragile_tiny, "tests")
     return reg
 
 

@@ -110,11 +110,15 @@ class EurocDataset:
     def sequence_names(self) -> list[str]:
         return list(self.sequences)
 
-    def load(self, name: str) -> Sequence:
-        """Read sequence ``name``; ground truth is required unless ``gt=none``."""
+    def check_name(self, name: str) -> None:
+        """Raise ``ConfigError`` unless ``name`` is one of this dataset's sequences."""
         if name not in self.sequences:
             raise ConfigError(f"unknown {self.name} sequence '{name}'; available: "
                               f"{', '.join(self.sequences)}")
+
+    def load(self, name: str) -> Sequence:
+        """Read sequence ``name``; ground truth is required unless ``gt=none``."""
+        self.check_name(name)
         reader = read_tumvi if self.name == "tumvi" else read_euroc
         seq = reader(self.sequences[name], groundtruth=self.groundtruth, camera=self.camera,
                      imu=self.imu, require_groundtruth=True)

@@ -80,10 +80,14 @@ class KittiDataset:
     def sequence_names(self) -> list[str]:
         return list(self.sequences)
 
-    def load(self, name: str) -> Sequence:
+    def check_name(self, name: str) -> None:
+        """Raise ``ConfigError`` unless ``name`` is one of this dataset's sequences."""
         if name not in self.sequences:
             raise ConfigError(f"unknown kitti sequence '{name}'; available: "
                               f"{', '.join(self.sequences)}")
+
+    def load(self, name: str) -> Sequence:
+        self.check_name(name)
         o = self.options
         if self.kind == "raw":
             return read_kitti_raw(self.sequences[name], camera=o.get("camera", "image_02"))

@@ -154,11 +154,15 @@ class SemirealDataset:
     def sequence_names(self) -> list[str]:
         return list(self.sequences)
 
-    def load(self, name: str) -> Sequence:
-        """Build sequence ``name`` (see :func:`semireal_sequence`)."""
+    def check_name(self, name: str) -> None:
+        """Raise ``ConfigError`` unless ``name`` is one of this dataset's sequences."""
         if name not in self.sequences:
             raise ConfigError(f"unknown semireal sequence '{name}'; available: "
                               f"{', '.join(self.sequences)}")
+
+    def load(self, name: str) -> Sequence:
+        """Build sequence ``name`` (see :func:`semireal_sequence`)."""
+        self.check_name(name)
         o = self.options
         return semireal_sequence(
             self.sequences[name], groundtruth=o.get("gt"),
@@ -173,8 +177,7 @@ class SemirealDataset:
 
         from vio_bench.datasets.synthetic.frame_cache import render_fingerprint
 
-        if name not in self.sequences:
-            raise ConfigError(f"unknown semireal sequence '{name}'")
+        self.check_name(name)
         own = hashlib.sha256(Path(__file__).read_bytes()).hexdigest()[:16]
         return f"semireal.{own}.{render_fingerprint()}"
 

@@ -167,6 +167,8 @@ class Table:
         cells: ``{(estimator, column key): Cell}``.
         n_rows_used: store rows that went into the table.
         datasets: datasets of those rows.
+        n_input_failed: rows left out because their job failed before the estimator ran (its
+            input did not load): no result of the estimator, so not a FAILS either.
     """
 
     kind: str
@@ -177,6 +179,7 @@ class Table:
     cells: Mapping[tuple[str, str], Cell] = field(default_factory=dict)
     n_rows_used: int = 0
     datasets: tuple[str, ...] = ()
+    n_input_failed: int = 0
 
     def cell(self, estimator: str, key: str) -> Cell:
         return self.cells.get((estimator, key), Cell())
@@ -204,8 +207,12 @@ class Table:
 
     @property
     def note(self) -> str:
-        return (f"mean ± std over seeds and sequences ({', '.join(self.datasets)}); "
+        text = (f"mean ± std over seeds and sequences ({', '.join(self.datasets)}); "
                 f"{FAILS}: more than half of the runs failed; {MISSING}: not run")
+        if self.n_input_failed:
+            text += (f"; {self.n_input_failed} job(s) whose input failed to load are not "
+                     "counted (run the sweep again once it loads)")
+        return text
 
 
 PERTURBATION_NAMES = {
@@ -318,9 +325,13 @@ def build_table(
     groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
     columns: dict[str, Column] = {}
     known_metrics: set[str] = set()
+    n_input_failed = 0
     for r in rows:
         col = column_of(kind, r["perturbation"])
         if col is None:
+            continue
+        if r["status"] == FAILED and r.get("failure_stage") == "input":
+            n_input_failed += 1
             continue
         columns[col.key] = col
         groups.setdefault((r["estimator"], col.key), []).append(r)
@@ -329,9 +340,13 @@ def build_table(
         need = {"calibration": "rot=... or none", "sync": "dt=..., unsync or none",
                 "translation": "trans=... or none"}[kind]
         where = f" for dataset '{dataset}'" if dataset else ""
+        broken = [r for r in rows if r.get("failure_stage") == "input"
+                  and column_of(kind, r["perturbation"]) is not None]
+        why = (f"; {len(broken)} job(s) whose input failed to load (first: "
+               f"{broken[0]['reason']})" if broken else "")
         raise ConfigError(
             f"{store.path}: no finished jobs{where} for the {kind} table "
-            f"(it needs perturbations {need})")
+            f"(it needs perturbations {need}){why}")
     if known_metrics and metric not in known_metrics:
         raise ConfigError(
             f"unknown metric '{metric}'; the store has: {', '.join(sorted(known_metrics))}")
@@ -369,6 +384,7 @@ def build_table(
         cells=cells,
         n_rows_used=len(used),
         datasets=tuple(sorted({r["dataset"] for r in used})),
+        n_input_failed=n_input_failed,
     )
 
 

@@ -1,10 +1,10 @@
 """``run_sweep``: the one library function behind ``vio-bench run``.
 
-It expands the grid, skips the jobs the store already has as done (and, unless asked, those
-that failed) by the estimator and on the data as they are now (a row made by another version
-of the estimator or its weights, or on other simulated data, is *stale* and is run again:
-:mod:`vio_bench.runner.fingerprint`), runs the rest
-on an executor, and writes one row per job plus the estimated
+It expands the grid and skips the jobs the store already has as done, by the estimator and on
+the data as they are now (a row made by another version of the estimator or its weights, or on
+other simulated data, is *stale* and is run again: :mod:`vio_bench.runner.fingerprint`), and,
+unless asked, those that failed (a job whose input failed to load has no result and always
+runs again). It runs the rest on an executor and writes one row per job plus the estimated
 trajectory as a TUM file (``RESULTS/trajectories/<job_id>.tum``) and the job's output
 (``RESULTS/logs/<job_id>.log``). Registries can be injected, so tests and other programs can
 run their own plugins without installing entry points.
@@ -22,7 +22,12 @@ from pathlib import Path
 from typing import Any
 
 from vio_bench.core.errors import ConfigError
-from vio_bench.runner.child import DIVERGENCE_FLOOR_M, DIVERGENCE_FRACTION, JobPayload
+from vio_bench.runner.child import (
+    DIVERGENCE_FLOOR_M,
+    DIVERGENCE_FRACTION,
+    INPUT_STAGE,
+    JobPayload,
+)
 from vio_bench.runner.executors import make_executor
 from vio_bench.runner.fingerprint import current_fingerprints, stale_jobs
 from vio_bench.runner.grid import (
@@ -87,6 +92,9 @@ class SweepSummary:
         n_done, n_failed: jobs run now, by outcome.
         n_stale: jobs run now because their stored row was stale (counted in ``n_done`` or
             ``n_failed`` too).
+        n_input_failed: of ``n_failed``, the jobs whose input failed before the estimator ran
+            (the sequence did not load, the perturbation or the estimator could not be made);
+            such rows are not results, and the next sweep runs them again.
         failures: ``(job label, reason)`` of the jobs that failed now.
         job_ids: ids of every job in the grid, in grid order.
     """
@@ -100,6 +108,7 @@ class SweepSummary:
     failures: list[tuple[str, str]] = field(default_factory=list)
     job_ids: list[str] = field(default_factory=list)
     n_stale: int = 0
+    n_input_failed: int = 0
 
 
 def git_revision(path: Path | None = None) -> str | None:
@@ -154,6 +163,10 @@ def plan_sweep(
     overrides = resolve_params(params, defaults)
     if sequences:
         seq_names = list(sequences)
+        check = getattr(ds_reg.open(dataset), "check_name", None)
+        if callable(check):
+            for name in seq_names:
+                check(name)  # ConfigError for a name no job could load
     else:
         seq_names = list(ds_reg.open(dataset).sequence_names())
         if not seq_names:
@@ -234,7 +247,10 @@ def run_sweep(
         stale = stale_jobs(current_fingerprints(kept, estimator_registry, dataset_registry),
                            store.fingerprints(stored))
         _log_stale(stale, grid, store)
-    todo = [j for j in grid if stored.get(j.job_id) not in skip or j.job_id in stale]
+    # a job whose input failed (the sequence did not load, ...) has no result: run it again
+    retry = store.input_failures(stored) if stored else set()
+    todo = [j for j in grid
+            if stored.get(j.job_id) not in skip or j.job_id in stale or j.job_id in retry]
     run_id = new_run_id()
     git_rev = git_revision()
     store.begin_run(run_id, {
@@ -251,7 +267,7 @@ def run_sweep(
     log.info("run %s: %d job(s), %d to run, %d already in %s",
              run_id, len(grid), len(todo), n_skipped, store.path)
 
-    n_done = n_failed = 0
+    n_done = n_failed = n_input_failed = 0
     failures: list[tuple[str, str]] = []
     # (the workers of a remote cluster have their own disks)
     if todo and frame_cache and not executor.startswith("dask://"):
@@ -274,6 +290,7 @@ def run_sweep(
                     n_done += 1
                 else:
                     n_failed += 1
+                    n_input_failed += row.failure_stage == INPUT_STAGE
                     failures.append((payload.spec.label(), row.reason))
                     log.info("failed: %s: %s", payload.spec.label(), row.reason)
                 if progress:
@@ -284,7 +301,7 @@ def run_sweep(
     elif progress:
         progress(SweepEvent("plan", 0, skipped=n_skipped))
     summary = SweepSummary(run_id, store.path, len(grid), n_skipped, n_done, n_failed,
-                           failures, [j.job_id for j in grid], len(stale))
+                           failures, [j.job_id for j in grid], len(stale), n_input_failed)
     store.end_run(run_id, {"n_done": n_done, "n_failed": n_failed, "n_skipped": n_skipped})
     return summary
 
@@ -393,6 +410,7 @@ def _store_outcome(
         extras=res.extras,
         timing=res.timing,
         perturbation_draws=res.perturbation_draws,
+        failure_stage=res.failure_stage or None,
     )
     store.record(row, replace_done=replace_done)
     return row

@@ -41,6 +41,8 @@ log = logging.getLogger(__name__)
 
 DIVERGENCE_FRACTION = 0.1
 DIVERGENCE_FLOOR_M = 10.0
+#: ``ChildResult.failure_stage`` values: the job's input could not be prepared / the run failed.
+INPUT_STAGE, RUN_STAGE = "input", "run"
 #: Exit status of a child whose parent went away (it stops rather than run on orphaned).
 ORPHAN_EXIT = 70
 
@@ -87,6 +89,9 @@ class ChildResult:
         perturbation_draws: ``seq.meta["perturbation"]`` after perturbing, JSON-ready.
         peak_rss_mb: peak resident memory of this process, MiB.
         traceback: formatted traceback of an unexpected exception ("" otherwise).
+        failure_stage: ``"input"`` when the job failed before the estimator ran (loading the
+            sequence, perturbing it, creating the estimator: no result of the estimator, so a
+            later sweep runs it again), ``"run"`` for any other failure, ``""`` when done.
     """
 
     status: str
@@ -106,6 +111,7 @@ class ChildResult:
     perturbation_draws: Any = None
     peak_rss_mb: float | None = None
     traceback: str = ""
+    failure_stage: str = ""
 
 
 def peak_rss_mb() -> float:
@@ -150,6 +156,7 @@ def package_versions(estimator: object | None = None) -> dict[str, str]:
 
 
 def _failed(reason: str, **kw: Any) -> ChildResult:
+    kw.setdefault("failure_stage", RUN_STAGE)
     return ChildResult(status="failed", reason=reason, **kw)
 
 
@@ -201,6 +208,7 @@ def run_payload(payload: JobPayload) -> ChildResult:
         harness["load_s"] = time.perf_counter() - t0
     except Exception as exc:  # every error becomes the row's reason
         return _failed(f"loading {spec.dataset} {spec.sequence}: {_describe(exc)}",
+                       failure_stage=INPUT_STAGE,
                        traceback=traceback.format_exc())
 
     draws = None
@@ -214,6 +222,7 @@ def run_payload(payload: JobPayload) -> ChildResult:
             draws = jsonable(seq.meta.get("perturbation"))
         except Exception as exc:
             return _failed(f"perturbing with '{spec.perturbation}': {_describe(exc)}",
+                           failure_stage=INPUT_STAGE,
                            traceback=traceback.format_exc())
     duration = float(seq.duration_s)
     common: dict[str, Any] = {"sequence_duration_s": duration, "perturbation_draws": draws}
@@ -231,6 +240,7 @@ def run_payload(payload: JobPayload) -> ChildResult:
         harness["create_s"] = time.perf_counter() - t0
     except Exception as exc:
         return _failed(f"creating estimator '{spec.estimator}': {_describe(exc)}",
+                       failure_stage=INPUT_STAGE,
                        traceback=traceback.format_exc(), **common)
     common["estimator_version"] = version
     try:

@@ -26,7 +26,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
-from vio_bench.runner.child import ChildResult, JobPayload
+from vio_bench.runner.child import RUN_STAGE, ChildResult, JobPayload
 from vio_bench.runner.store import utc_now
 
 log = logging.getLogger(__name__)
@@ -222,7 +222,7 @@ def execute_job(
                 reason = f"timeout after {spec.timeout_s:g} s"
             else:
                 reason = _crash_reason(code, log_text)
-            result = ChildResult(status="failed", reason=reason)
+            result = ChildResult(status="failed", reason=reason, failure_stage=RUN_STAGE)
         if rss is None:
             rss = result.peak_rss_mb
         return JobOutcome(result, wall, rss, started_at, utc_now(), log_text, code)

@@ -7,9 +7,9 @@ moment leaves a consistent file: a ``done`` row is never reverted or duplicated,
 only by a new result of the same job (:meth:`ResultsStore.record` with ``replace_done``, for a
 row made by another version of the estimator: :mod:`vio_bench.runner.fingerprint`).
 
-Schema versions: 1 had no ``fingerprint`` and ``data_fingerprint`` columns; a version-1 file
-gains them (empty) when this version opens it; its rows' estimator fingerprints read as their
-``estimator_version``, their data fingerprints as unknown.
+Schema versions: 1 had no ``fingerprint``, ``data_fingerprint`` and ``failure_stage`` columns;
+a version-1 file gains them (empty) when this version opens it; its rows' estimator
+fingerprints read as their ``estimator_version``, their data fingerprints as unknown.
 """
 
 from __future__ import annotations
@@ -74,7 +74,8 @@ CREATE TABLE IF NOT EXISTS jobs (
     extras_json TEXT,
     timing_json TEXT,
     perturbation_json TEXT,
-    attempts INTEGER NOT NULL DEFAULT 0
+    attempts INTEGER NOT NULL DEFAULT 0,
+    failure_stage TEXT
 );
 CREATE INDEX IF NOT EXISTS jobs_status ON jobs (status);
 CREATE INDEX IF NOT EXISTS jobs_estimator ON jobs (estimator, perturbation);
@@ -149,6 +150,9 @@ class ResultRow:
         extras: the estimator's extras (e.g. estimated extrinsics), JSON-ready.
         timing: the estimator's own named timings, s.
         perturbation_draws: what the perturbation actually drew (``seq.meta["perturbation"]``).
+        failure_stage: for a failed row, ``"input"`` when it failed before the estimator ran
+            (the sequence did not load, the perturbation or the estimator could not be made:
+            not a result of the estimator) or ``"run"``; ``None`` when done.
     """
 
     spec: JobSpec
@@ -172,6 +176,7 @@ class ResultRow:
     extras: Mapping[str, Any] = field(default_factory=dict)
     timing: Mapping[str, float] = field(default_factory=dict)
     perturbation_draws: Any = None
+    failure_stage: str | None = None
 
     def __post_init__(self) -> None:
         if self.status not in (DONE, FAILED):
@@ -207,7 +212,7 @@ class ResultsStore:
             con.execute("PRAGMA journal_mode=WAL")
             con.executescript(_SCHEMA)
             columns = {r["name"] for r in con.execute("PRAGMA table_info(jobs)")}
-            for column in ("fingerprint", "data_fingerprint"):  # a version-1 store
+            for column in ("fingerprint", "data_fingerprint", "failure_stage"):  # version 1
                 if column not in columns:
                     con.execute(f"ALTER TABLE jobs ADD COLUMN {column} TEXT")
             con.execute(f"PRAGMA user_version={SCHEMA_VERSION}")
@@ -280,6 +285,15 @@ class ResultsStore:
             out = {k: v for k, v in out.items() if k in wanted}
         return out
 
+    def input_failures(self, job_ids: Iterable[str] | None = None) -> set[str]:
+        """Ids of the failed rows whose job failed before the estimator ran (``failure_stage``
+        ``"input"``), restricted to ``job_ids`` if given."""
+        with self._connect() as con:
+            rows = con.execute("SELECT job_id FROM jobs WHERE status = 'failed' "
+                               "AND failure_stage = 'input'").fetchall()
+        out = {r["job_id"] for r in rows}
+        return out & set(job_ids) if job_ids is not None else out
+
     def mark_started(self, spec: JobSpec, run_id: str, started_at: str | None = None) -> bool:
         """Insert or reset the job's row to ``started``; a ``done`` row is left as it is.
 
@@ -349,6 +363,7 @@ class ResultsStore:
             "extras_json": _dumps(dict(row.extras)),
             "timing_json": _dumps(dict(row.timing)),
             "perturbation_json": _dumps(row.perturbation_draws),
+            "failure_stage": (row.failure_stage or None) if row.status == FAILED else None,
         }
         names = ", ".join(cols)
         marks = ", ".join("?" for _ in cols)

@@ -156,6 +156,10 @@ class SyntheticDataset:
             image_noise_std=o.image_noise_std, distortion=o.distortion,
         )
 
+    def check_name(self, name: str) -> None:
+        """Raise ``ConfigError`` unless ``name`` is a sequence name this dataset can make."""
+        self.resolve(name)
+
     def fingerprint(self, name: str) -> str:
         """The simulator's code version (the hash of the generating and rendering modules'
         source): a result stored for ``name`` under another one was made on other data."""
