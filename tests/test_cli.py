@@ -233,3 +233,16 @@ def test_report_writes_an_index_from_a_store(tmp_path, plugin_env):
     assert made.returncode == 0, made.stderr
     html = (out / "index.html").read_text()
     assert "noisy-truth" in html and (out / "README.md").is_file()
+
+
+def test_data_check_takes_the_dataset_spec_too(euroc_v101):
+    result = invoke("data", "check", f"euroc:{euroc_v101}")
+    assert result.exit_code == 0, result.output
+    assert "groundtruth-start" in result.output and "21 of 95 frames" in result.output
+
+
+def test_run_refuses_seeds_and_a_seed_list_together_and_hints_at_folder_specs(tmp_path):
+    both = invoke("run", "--seeds", "2", "--seed-list", "3", "--results", str(tmp_path))
+    assert both.exit_code != 0 and "either --seeds (2) or --seed-list (3)" in both.output
+    bare = invoke("run", "--dataset", str(tmp_path), "--results", str(tmp_path / "r"))
+    assert bare.exit_code != 0 and f"euroc:{tmp_path}" in bare.output

@@ -109,9 +109,13 @@ def run(
     """Run estimators x sequences x perturbations x seeds into the results store."""
     _setup_logging(verbose)
     with _bad_input():
+        from vio_bench.core.errors import ConfigError
         from vio_bench.runner import run_sweep
         from vio_bench.runner.grid import parse_seed_list
 
+        if seed_list and seeds != 1:
+            raise ConfigError(f"give either --seeds ({seeds}) or --seed-list ({seed_list}), "
+                              "not both")
         seed_arg: int | list[int] = parse_seed_list(seed_list) if seed_list else seeds
         printer = _ProgressPrinter()
         try:
@@ -461,11 +465,17 @@ def data_export(
 
 @data_app.command("check")
 def data_check(
-    path: Annotated[Path, typer.Argument(help="An ASL/EuRoC sequence folder.")],
+    path: Annotated[Path, typer.Argument(help="An ASL/EuRoC sequence folder (or the "
+                                         "dataset spec euroc:PATH / tumvi:PATH).")],
 ) -> None:
     """Lint a sequence folder: rates, gaps, stamps, overlap, units, calibration."""
     with _bad_input():
         from vio_bench.datasets.check import check_sequence_folder, format_findings
+
+        text = str(path)
+        for prefix in ("euroc:", "tumvi:"):  # the spec --dataset takes, for the same folder
+            if text.startswith(prefix):
+                path = Path(text[len(prefix):].split("?", 1)[0])
 
         findings = check_sequence_folder(path)
     typer.echo(format_findings(findings))

@@ -194,8 +194,13 @@ class DatasetRegistry:
         """Open a dataset from a spec ``name[:arg]``."""
         name, _, arg = spec.partition(":")
         if name not in self._entries:
+            hint = ""
+            if "/" in spec or "\\" in spec:  # a folder given where a spec belongs
+                hint = (f" (a dataset folder is given as NAME:PATH, e.g. euroc:{spec} or "
+                        f"kitti:{spec})")
             raise PluginError(
-                f"unknown dataset '{name}' in '{spec}'; registered: {', '.join(self.names())}"
+                f"unknown dataset '{name}' in '{spec}'; registered: "
+                f"{', '.join(self.names())}{hint}"
             )
         ds = self._entries[name].factory(arg or None)
         _check_members(ds, _DATASET_MEMBERS, "dataset", name)
