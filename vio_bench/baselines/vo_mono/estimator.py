@@ -48,7 +48,7 @@ class VoMono:
     """Monocular visual odometry (essential matrix start, PnP on a local map), no IMU."""
 
     name = "vo-mono"
-    version = "1.1.0"
+    version = "1.2.0"
 
     def default_params(self) -> dict[str, Any]:
         """Parameters and their defaults.
