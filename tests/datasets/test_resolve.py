@@ -41,7 +41,8 @@ def test_errors_list_what_there_is():
     reg = doubles.datasets()
     with pytest.raises(ConfigError, match="add /SEQUENCE, one of: walk-0, walk-1"):
         load_sequence("tiny", reg)
-    with pytest.raises(ConfigError, match="neither a folder nor a dataset spec; datasets: tiny"):
+    with pytest.raises(ConfigError, match="neither a folder nor a dataset spec; "
+                                          "datasets: fragile-tiny, tiny, versioned-tiny"):
         load_sequence("nope/walk-0", reg)
     with pytest.raises(ConfigError, match="no sequence 'walk-7'"):
         load_sequence("tiny/walk-7", reg)
