@@ -26,16 +26,23 @@ def _sweep(res, weights, marks, **kw):
                      dataset_registry=doubles.datasets(), **kw)
 
 
-def _weighted_rows(res):
-    return [r for r in ResultsStore(res).rows() if r["estimator"] == "weighted"]
-
-
-def test_rows_made_with_other_weights_are_run_again_and_replaced(tmp_path):
+@pytest.fixture()
+def swept(tmp_path):
+    """``(weights file, marker folder, results folder)`` after a first sweep with weights 0.5."""
     weights, marks, res = tmp_path / "w.txt", tmp_path / "marks", tmp_path / "res"
     marks.mkdir()
     weights.write_text("0.5")
     first = _sweep(res, weights, marks)
     assert (first.n_done, first.n_stale) == (4, 0)
+    return weights, marks, res
+
+
+def _weighted_rows(res):
+    return [r for r in ResultsStore(res).rows() if r["estimator"] == "weighted"]
+
+
+def test_rows_made_with_other_weights_are_run_again_and_replaced(swept):
+    weights, marks, res = swept
     rows = _weighted_rows(res)
     assert {r["fingerprint"] for r in rows} == {"0.1+0.5"}
     assert all(r["ate_none"] == pytest.approx(0.5 * 3**0.5) for r in rows)
@@ -56,23 +63,17 @@ def test_rows_made_with_other_weights_are_run_again_and_replaced(tmp_path):
     assert len([m for m in doubles.markers(marks) if m.startswith("unseeded")]) == 2
 
 
-def test_keep_stale_keeps_the_old_rows(tmp_path):
-    weights, marks, res = tmp_path / "w.txt", tmp_path / "marks", tmp_path / "res"
-    marks.mkdir()
-    weights.write_text("0.5")
-    _sweep(res, weights, marks)
+def test_keep_stale_keeps_the_old_rows(swept):
+    weights, marks, res = swept
     weights.write_text("0.0")
     kept = _sweep(res, weights, marks, keep_stale=True)
     assert (kept.n_skipped, kept.n_done, kept.n_stale) == (4, 0, 0)
     assert {r["fingerprint"] for r in _weighted_rows(res)} == {"0.1+0.5"}
 
 
-def test_a_stale_done_row_is_replaced_by_a_failure(tmp_path):
+def test_a_stale_done_row_is_replaced_by_a_failure(swept):
     # the installed estimator fails on this job now: its old success no longer describes it
-    weights, marks, res = tmp_path / "w.txt", tmp_path / "marks", tmp_path / "res"
-    marks.mkdir()
-    weights.write_text("0.5")
-    _sweep(res, weights, marks)
+    weights, marks, res = swept
     weights.write_text("broken")
     summary = _sweep(res, weights, marks)
     assert (summary.n_failed, summary.n_stale) == (2, 2)
@@ -84,11 +85,8 @@ def test_a_stale_done_row_is_replaced_by_a_failure(tmp_path):
     assert _sweep(res, weights, marks).n_skipped == 4
 
 
-def test_an_unknown_current_fingerprint_keeps_the_row(tmp_path):
-    weights, marks, res = tmp_path / "w.txt", tmp_path / "marks", tmp_path / "res"
-    marks.mkdir()
-    weights.write_text("0.5")
-    _sweep(res, weights, marks)
+def test_an_unknown_current_fingerprint_keeps_the_row(swept):
+    weights, marks, res = swept
     weights.unlink()  # fingerprint() raises now; the job itself would say why
     summary = _sweep(res, weights, marks)
     assert (summary.n_skipped, summary.n_stale) == (4, 0)
