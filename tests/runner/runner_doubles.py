@@ -314,6 +314,23 @@ class Exits(Unseeded):
         os._exit(3)
 
 
+class Picky(Unseeded):
+    """Refuses a ``mode`` other than ``a`` or ``b`` with a ``ConfigError``, inside ``run`` (as
+    an estimator that checks its parameters only when it starts)."""
+
+    name = "picky"
+
+    def default_params(self) -> dict[str, Any]:
+        return {"marker_dir": "", "mode": "a"}
+
+    def run(self, seq: Sequence, params: dict[str, Any]) -> Estimate:
+        from vio_bench.core.errors import ConfigError
+
+        if params["mode"] not in ("a", "b"):
+            raise ConfigError(f"picky: parameter 'mode' must be 'a' or 'b', got {params['mode']!r}")
+        return super().run(seq, params)
+
+
 class Weighted(Unseeded):
     """Returns the ground truth, shifted by the number in its ``weights`` file; the file's
     text is part of its fingerprint, as a learned estimator's weights are. The text

@@ -76,3 +76,20 @@ def _asl_folder(tmp_path):
     from vio_bench.datasets.euroc import write_euroc
 
     return write_euroc(doubles.tiny_sequence("walk-0"), tmp_path / "walk-0")
+
+
+def test_a_parameter_the_estimator_refuses_is_an_input_failure(tmp_path):
+    reg = doubles.estimators("unseeded")
+    reg.register("picky", doubles.Picky, "tests")
+
+    def sweep(mode):
+        return run_sweep(dataset="tiny", estimators=["picky"], results=tmp_path / "res",
+                         sequences=["walk-0"], params=[f"picky.mode={mode}"], jobs=1,
+                         timeout_s=120, estimator_registry=reg,
+                         dataset_registry=doubles.datasets())
+
+    bad = sweep("c")
+    assert (bad.n_failed, bad.n_input_failed) == (1, 1)
+    (row,) = ResultsStore(tmp_path / "res").rows()
+    assert row["failure_stage"] == "input" and "must be 'a' or 'b', got 'c'" in row["reason"]
+    assert sweep("c").n_input_failed == 1  # retried: still refused

@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from vio_bench.core.errors import EstimatorFailure
+from vio_bench.core.errors import ConfigError, EstimatorFailure
 from vio_bench.core.jsonutil import jsonable
 from vio_bench.runner.fingerprint import dataset_fingerprint, estimator_fingerprint
 from vio_bench.runner.grid import JobSpec
@@ -90,8 +90,9 @@ class ChildResult:
         peak_rss_mb: peak resident memory of this process, MiB.
         traceback: formatted traceback of an unexpected exception ("" otherwise).
         failure_stage: ``"input"`` when the job failed before the estimator ran (loading the
-            sequence, perturbing it, creating the estimator: no result of the estimator, so a
-            later sweep runs it again), ``"run"`` for any other failure, ``""`` when done.
+            sequence, perturbing it, creating the estimator) or the estimator refused its
+            parameters (a ``ConfigError`` from ``run``): no result of the estimator, so a
+            later sweep runs it again; ``"run"`` for any other failure; ``""`` when done.
     """
 
     status: str
@@ -253,8 +254,11 @@ def run_payload(payload: JobPayload) -> ChildResult:
         estimate = est.run(seq, params)
     except (Exception, SystemExit) as exc:  # sys.exit() inside a plugin is its failure too
         elapsed = time.perf_counter() - t0
-        tb = "" if isinstance(exc, EstimatorFailure) else traceback.format_exc()
+        tb = "" if isinstance(exc, EstimatorFailure | ConfigError) else traceback.format_exc()
+        # a ConfigError is a parameter (or checkpoint) the estimator refuses: no result
+        stage = INPUT_STAGE if isinstance(exc, ConfigError) else RUN_STAGE
         return _failed(_describe(exc), traceback=tb, estimator_time_s=elapsed,
+                       failure_stage=stage,
                        versions=package_versions(est), timing={"harness": harness}, **common)
     est_time = time.perf_counter() - t0
     harness["run_s"] = est_time
