@@ -121,3 +121,21 @@ def test_training_logs_missing(tmp_path):
     with pytest.raises(figs.MissingData, match="no training-loss or validation column"):
         figs.training_curves(tmp_path / "bad", tmp_path / "t.png")
     assert not (tmp_path / "t.png").exists()
+
+
+def test_the_trajectory_figure_draws_the_ground_truth_the_estimates_cover():
+    import numpy as np
+
+    from vio_bench.core import Trajectory, so3
+    from vio_bench.reports.figures import _covering
+
+    def traj(t0_s, t1_s):
+        t = np.arange(t0_s, t1_s, 0.05)
+        return Trajectory((t * 1e9).astype(np.int64), np.stack([t, 0 * t, 0 * t], 1),
+                          so3.rotvec_to_quat(np.zeros((len(t), 3))))
+
+    gt = traj(0.0, 145.0)  # a whole flight
+    part = _covering(gt, [traj(10.0, 14.7), traj(10.0, 12.0)])  # 4.7 s of estimates
+    assert part.t_ns[0] >= int(10e9) and part.t_ns[-1] <= int(14.7e9) and len(part) > 90
+    assert len(_covering(gt, [])) == len(gt)
+    assert len(_covering(gt, [traj(200.0, 201.0)])) == len(gt)  # no overlap: all of it

@@ -90,6 +90,16 @@ def read_estimate(folder: Path, row: Mapping[str, Any]) -> Trajectory | None:
         return None
 
 
+def _covering(gt: Trajectory, estimates: list[Trajectory]) -> Trajectory:
+    """The ground truth over the time the estimates span (all of it when none has poses),
+    so a few seconds of estimate are not drawn under a whole flight."""
+    if not estimates:
+        return gt
+    part = gt.slice_time(min(int(t.t_ns[0]) for t in estimates),
+                         max(int(t.t_ns[-1]) for t in estimates))
+    return part if len(part) >= 2 else gt
+
+
 def _aligned(est: Trajectory, gt: Trajectory) -> tuple[Trajectory, Trajectory, bool]:
     """Matched estimate (posyaw-aligned, as ``ate_posyaw``) and reference; ``False`` when the
     alignment was impossible and the estimate is shown as it is."""
@@ -187,11 +197,19 @@ def trajectory_overlays(
     here = [(r, c) for r, c in sized if (r["dataset"], r["sequence"]) == (ds, sq)]
     columns = sorted({c.key: c for _, c in here}.values(),
                      key=lambda c: (c.value is None, c.value or 0.0))
-    gt = gt_fn(ds, sq)
+    names = sorted({r["estimator"] for r, _ in here})
+    shown_runs: dict[tuple[str, str], Trajectory | None] = {}  # first seed's estimate
+    for col in columns:
+        for est in names:
+            done = sorted((r for r, c in here if c.key == col.key and r["estimator"] == est
+                           and r["status"] == "done" and r.get("trajectory_path")),
+                          key=lambda r: r["seed"])
+            if done:
+                shown_runs[col.key, est] = read_estimate(folder, done[0])
+    gt = _covering(gt_fn(ds, sq), [t for t in shown_runs.values() if t is not None and len(t)])
     lo, hi = gt.p[:, :2].min(axis=0), gt.p[:, :2].max(axis=0)
     half = max(0.75 * float((hi - lo).max()), 0.5)  # 1.5 times the ground truth's size
     window = [(c - half, c + half) for c in (lo + hi) / 2]
-    names = sorted({r["estimator"] for r, _ in here})
     colors = estimator_colors(names)
     ncols = min(4, len(columns))
     nrows = math.ceil(len(columns) / ncols)
@@ -202,14 +220,11 @@ def trajectory_overlays(
         ax.plot(gt.p[:, 0], gt.p[:, 1], color="black", lw=2.0, label="ground truth")
         failed = []
         for est in names:
-            mine = sorted((r for r, c in here if c.key == col.key and r["estimator"] == est),
-                          key=lambda r: r["seed"])
-            done = [r for r in mine if r["status"] == "done" and r.get("trajectory_path")]
-            if not done:
-                if mine:
+            if (col.key, est) not in shown_runs:
+                if any(c.key == col.key and r["estimator"] == est for r, c in here):
                     failed.append(est)
                 continue
-            traj = read_estimate(folder, done[0])
+            traj = shown_runs[col.key, est]
             if traj is None or len(traj) == 0:
                 failed.append(est)
                 continue
