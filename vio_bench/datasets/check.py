@@ -324,6 +324,7 @@ def _check_groundtruth(ctx: _Ctx, mav: Path) -> None:
         ctx.add("warning", "groundtruth-missing", f"no ground truth found in {seq_dir}",
                 "metrics need one; give a file with ?gt=FILE")
         return
+    default, _ = euroc.find_groundtruth(seq_dir)
     for path in candidates:
         res = _guard(ctx, "groundtruth-format", lambda p=path: euroc.read_groundtruth_table(p))
         if res is None:
@@ -331,29 +332,37 @@ def _check_groundtruth(ctx: _Ctx, mav: Path) -> None:
         gt, position_only = res
         if position_only:
             ctx.add("info", "groundtruth-position-only", f"{path}: positions only")
-        _check_coverage(ctx, path, gt.trajectory)
+        _check_coverage(ctx, path, gt.trajectory, seq_dir, default)
         if not position_only:
             _check_gyro_vs_groundtruth(ctx, path, gt.trajectory)
 
 
-def _check_coverage(ctx: _Ctx, path: Path, traj: Trajectory) -> None:
+def _check_coverage(ctx: _Ctx, path: Path, traj: Trajectory, seq_dir: Path,
+                    default: Path | None) -> None:
     tc = ctx.cam_t
     if tc is None or not len(tc):
         return
     covered = traj.covers(tc)
+    if default is not None and path != default:  # say which file a run would use
+        rel = path.relative_to(seq_dir) if path.is_relative_to(seq_dir) else path
+        which = (f" (not the default ground truth, {default.name}: read only with "
+                 f"?gt={rel})")
+    else:
+        which = " (the default ground truth)"
     n_before = int(np.sum(tc < traj.t_ns[0]))
     n_after = int(np.sum(tc > traj.t_ns[-1]))
     if n_before:
-        ctx.add("warning", "groundtruth-start", f"{path.name}: starts "
+        ctx.add("warning", "groundtruth-start", f"{path.name}{which}: starts "
                 f"{(traj.t_ns[0] - tc[0]) / 1e9:.3f} s after the first frame; the first "
                 f"{n_before} of {len(tc)} frames have no ground truth",
                 "estimators start at the first covered frame, or choose another file")
     if n_after:
-        ctx.add("warning", "groundtruth-end", f"{path.name}: ends "
+        ctx.add("warning", "groundtruth-end", f"{path.name}{which}: ends "
                 f"{(tc[-1] - traj.t_ns[-1]) / 1e9:.3f} s before the last frame; the last "
                 f"{n_after} of {len(tc)} frames have no ground truth")
     if not covered.any():
-        ctx.add("error", "groundtruth-overlap", f"{path.name}: does not overlap the frames")
+        ctx.add("error", "groundtruth-overlap", f"{path.name}{which}: does not overlap the "
+                "frames")
 
 
 def _check_gyro_vs_groundtruth(ctx: _Ctx, path: Path, traj: Trajectory) -> None:
