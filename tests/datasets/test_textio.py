@@ -213,3 +213,23 @@ def test_int_stamps_survive_table_round_trip(stamps):
     stamps = sorted(stamps)
     text = "".join(f"{t},0.5,1\n" for t in stamps)
     assert table(text, increasing="t")["t"].tolist() == stamps
+
+
+def test_yaml_field_errors_name_the_line(tmp_path):
+    from vio_bench.core.errors import DataFormatError
+    from vio_bench.datasets.textio import load_yaml, yaml_get, yaml_matrix, yaml_numbers
+
+    path = tmp_path / "sensor.yaml"
+    path.write_text("%YAML:1.0\nsensor_type: camera\n\nrate_hz: fast\n"
+                    "intrinsics: [458.6, foo, 367.2, 248.4]\n"
+                    "T_BS:\n  cols: 4\n  rows: 3\n  data: [1, 0, 0, 0]\n")
+    doc = load_yaml(path)
+    with pytest.raises(DataFormatError, match=r"line 4, field 'rate_hz': expected a finite"):
+        yaml_get(doc, "rate_hz", path, float)
+    with pytest.raises(DataFormatError, match=r"line 5, field 'intrinsics': entry 1 is 'foo'"):
+        yaml_numbers(doc, "intrinsics", path, 4)
+    with pytest.raises(DataFormatError, match=r"line 8, field 'T_BS.rows': expected 4, got 3"):
+        yaml_matrix(doc, "T_BS", path, (4, 4))
+    assert doc == {"sensor_type": "camera", "rate_hz": "fast",
+                   "intrinsics": [458.6, "foo", 367.2, 248.4],
+                   "T_BS": {"cols": 4, "rows": 3, "data": [1, 0, 0, 0]}}

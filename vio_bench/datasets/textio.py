@@ -322,8 +322,27 @@ def _names(columns: Seq[Column]) -> str:
 # yaml
 
 
+class YamlMapping(dict):
+    """A yaml mapping that remembers the 1-based line of each of its keys (``key_lines``),
+    so errors about a field can name its line."""
+
+    key_lines: dict[str, int]
+
+
 class _Loader(yaml.SafeLoader):
-    """Safe loader that also accepts OpenCV's ``!!opencv-matrix`` tag (as a plain mapping)."""
+    """Safe loader that also accepts OpenCV's ``!!opencv-matrix`` tag (as a plain mapping) and
+    builds every other mapping as a :class:`YamlMapping`."""
+
+
+def _construct_mapping(loader: _Loader, node: yaml.MappingNode) -> Any:
+    data = YamlMapping()
+    data.key_lines = {str(k.value): k.start_mark.line + 1 for k, _ in node.value
+                      if isinstance(k, yaml.ScalarNode)}
+    yield data
+    data.update(loader.construct_mapping(node))
+
+
+_Loader.add_constructor("tag:yaml.org,2002:map", _construct_mapping)
 
 
 _Loader.add_constructor(
@@ -366,64 +385,79 @@ def _yaml_number(v: Any) -> float | None:
     return float(v)
 
 
+def yaml_line(doc: Mapping[str, Any], key: str) -> int | None:
+    """The 1-based line of ``key`` in the file ``doc`` was read from, if known."""
+    return getattr(doc, "key_lines", {}).get(key)
+
+
 def yaml_get(doc: Mapping[str, Any], key: str, path: Path, kind: type | None = None) -> Any:
     """``doc[key]``, checked for presence and (optionally) type (``float`` accepts ints)."""
     if key not in doc:
         raise DataFormatError(path, f"missing key (found: {', '.join(map(str, doc)) or 'none'})",
                               field=key)
     v = doc[key]
+    line = yaml_line(doc, key)
     if kind is float:
         x = _yaml_number(v)
         if x is None:
-            raise DataFormatError(path, f"expected a finite number, got {v!r}", field=key)
+            raise DataFormatError(path, f"expected a finite number, got {v!r}", field=key,
+                                  line=line)
         return x
     if kind is int:
         if isinstance(v, bool) or not isinstance(v, int):
-            raise DataFormatError(path, f"expected an integer, got {v!r}", field=key)
+            raise DataFormatError(path, f"expected an integer, got {v!r}", field=key, line=line)
         return v
     if kind is not None and not isinstance(v, kind):
-        raise DataFormatError(path, f"expected {kind.__name__}, got {v!r}", field=key)
+        raise DataFormatError(path, f"expected {kind.__name__}, got {v!r}", field=key,
+                              line=line)
     return v
 
 
 def yaml_numbers(doc: Mapping[str, Any], key: str, path: Path, n: int | Seq[int]) -> np.ndarray:
     """A flat list of ``n`` finite numbers under ``key`` (``n`` may list accepted lengths)."""
     v = yaml_get(doc, key, path)
-    return _as_numbers(v, path, key, (n,) if isinstance(n, int) else tuple(n))
+    return _as_numbers(v, path, key, (n,) if isinstance(n, int) else tuple(n),
+                       yaml_line(doc, key))
 
 
 def yaml_matrix(doc: Mapping[str, Any], key: str, path: Path, shape: tuple[int, int]) -> np.ndarray:
     """A matrix under ``key``: ASL/OpenCV ``{rows, cols, data}``, nested rows or a flat list."""
     v = yaml_get(doc, key, path)
+    line = yaml_line(doc, key)
     rows, cols = shape
     if isinstance(v, Mapping):
         if "data" not in v:
-            raise DataFormatError(path, "matrix without 'data' entry", field=f"{key}.data")
+            raise DataFormatError(path, "matrix without 'data' entry", field=f"{key}.data",
+                                  line=line)
         for name, want in (("rows", rows), ("cols", cols)):
             if name in v and v[name] != want:
                 raise DataFormatError(path, f"expected {want}, got {v[name]!r}",
-                                      field=f"{key}.{name}")
+                                      field=f"{key}.{name}", line=yaml_line(v, name) or line)
+        line = yaml_line(v, "data") or line
         v = v["data"]
     if isinstance(v, list) and v and all(isinstance(r, list) for r in v):
         if len(v) != rows or any(len(r) != cols for r in v):
-            raise DataFormatError(path, f"expected {rows} rows of {cols} numbers", field=key)
+            raise DataFormatError(path, f"expected {rows} rows of {cols} numbers", field=key,
+                                  line=line)
         v = [x for r in v for x in r]
-    return _as_numbers(v, path, key, (rows * cols,)).reshape(rows, cols)
+    return _as_numbers(v, path, key, (rows * cols,), line).reshape(rows, cols)
 
 
-def _as_numbers(v: Any, path: Path, key: str, lengths: tuple[int, ...]) -> np.ndarray:
+def _as_numbers(v: Any, path: Path, key: str, lengths: tuple[int, ...],
+                line: int | None = None) -> np.ndarray:
     if not isinstance(v, list):
         want = _counts_text(lengths)
-        raise DataFormatError(path, f"expected a list of {want} numbers, got {v!r}", field=key)
+        raise DataFormatError(path, f"expected a list of {want} numbers, got {v!r}", field=key,
+                              line=line)
     if len(v) not in lengths:
         raise DataFormatError(path, f"{len(v)} numbers, expected {_counts_text(lengths)}",
-                              field=key)
+                              field=key, line=line)
     out = np.empty(len(v))
     for i, x in enumerate(v):
         num = _yaml_number(x)
         if num is None:
             raise DataFormatError(path, f"entry {i} is {x!r}, expected a finite number",
-                                  field=key)
+                                  field=key, line=line)
         out[i] = num
     return out
 
