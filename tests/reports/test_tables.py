@@ -233,3 +233,20 @@ def test_a_plain_run_and_a_zero_sweep_value_count_once(tmp_path):
     assert sorted(cell.values) == pytest.approx([0.1, 0.1, 0.1, 0.2, 0.2, 0.2])
     sync = build_table(s.path, "sync").cell("a", "dt=0")
     assert sync.n_runs == 6 and sorted(sync.values) == pytest.approx([0.1] * 3 + [0.3] * 3)
+
+
+def test_rows_of_several_estimator_versions_are_named_in_the_note(tmp_path):
+    # rows kept with --keep-stale after the weights changed pool two versions in one table
+    s = ResultsStore(tmp_path)
+    for seed, fp in enumerate(["1.0.0+weights.aaaa", "1.0.0+weights.aaaa", "1.0.0+weights.bbbb"]):
+        for pert in ("none", "rot=5deg"):
+            s.record(ResultRow(JobSpec("synthetic", "s0", "vinet", {}, pert, seed), "done",
+                               metrics={"ate_posyaw": 1.0}, estimator_version="1.0.0",
+                               fingerprint=fp))
+        s.record(ResultRow(JobSpec("synthetic", "s0", "imu-only", {}, "none", seed), "done",
+                           metrics={"ate_posyaw": 9.0}, estimator_version="1.0.0"))
+    t = build_table(s.path, "calibration")
+    assert t.mixed_fingerprints == {"vinet": ("1.0.0+weights.aaaa", "1.0.0+weights.bbbb")}
+    assert "vinet pools rows of 2 versions (1.0.0+weights.aaaa, 1.0.0+weights.bbbb)" in t.note
+    assert "imu-only pools" not in t.note
+    assert "pools rows of 2 versions" in render(t, "md")

@@ -169,6 +169,8 @@ class Table:
         datasets: datasets of those rows.
         n_input_failed: rows left out because their job failed before the estimator ran (its
             input did not load): no result of the estimator, so not a FAILS either.
+        mixed_fingerprints: estimators whose rows here were made by more than one version
+            (their fingerprints, sorted): rows kept with ``--keep-stale``, pooled.
     """
 
     kind: str
@@ -180,6 +182,7 @@ class Table:
     n_rows_used: int = 0
     datasets: tuple[str, ...] = ()
     n_input_failed: int = 0
+    mixed_fingerprints: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
 
     def cell(self, estimator: str, key: str) -> Cell:
         return self.cells.get((estimator, key), Cell())
@@ -212,6 +215,8 @@ class Table:
         if self.n_input_failed:
             text += (f"; {self.n_input_failed} job(s) whose input failed to load are not "
                      "counted (run the sweep again once it loads)")
+        for est, fps in sorted(self.mixed_fingerprints.items()):
+            text += f"; {est} pools rows of {len(fps)} versions ({', '.join(fps)})"
         return text
 
 
@@ -385,7 +390,18 @@ def build_table(
         n_rows_used=len(used),
         datasets=tuple(sorted({r["dataset"] for r in used})),
         n_input_failed=n_input_failed,
+        mixed_fingerprints=_mixed_fingerprints(used),
     )
+
+
+def _mixed_fingerprints(rows: list[dict[str, Any]]) -> dict[str, tuple[str, ...]]:
+    """Estimators whose rows carry more than one estimator fingerprint (or version)."""
+    seen: dict[str, set[str]] = {}
+    for r in rows:
+        fp = r.get("fingerprint") or r.get("estimator_version")
+        if fp:
+            seen.setdefault(r["estimator"], set()).add(str(fp))
+    return {est: tuple(sorted(fps)) for est, fps in seen.items() if len(fps) > 1}
 
 
 def _one_per_experiment(members: list[dict[str, Any]]) -> list[dict[str, Any]]:
