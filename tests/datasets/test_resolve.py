@@ -54,3 +54,13 @@ def test_folder_is_read_as_euroc(tmp_path):
     folder = write_euroc(doubles.tiny_sequence("walk-0"), tmp_path / "w0")
     seq = load_sequence(str(folder))
     assert seq.id == "euroc/w0" and len(seq.camera) == 41
+
+
+def test_a_target_that_fails_both_readings_says_both(tmp_path):
+    (tmp_path / "drives").mkdir()
+    with pytest.raises(ConfigError) as err:
+        load_sequence(f"kitti:{tmp_path}/drives")
+    msg = str(err.value)
+    assert (f"as dataset 'kitti:{tmp_path}' and sequence 'drives': "
+            f"no KITTI data in {tmp_path}:") in msg
+    assert f"as a one-sequence dataset: no KITTI data in {tmp_path}/drives:" in msg

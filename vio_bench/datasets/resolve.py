@@ -49,6 +49,10 @@ def load_sequence(target: str, datasets: Any = None) -> Any:
         ds = reg.open(target)
         names = list(ds.sequence_names())
     except (VioBenchError, OSError) as exc:
+        if first is not None and str(first) != str(exc):  # both readings failed: say both
+            raise ConfigError(
+                f"'{target}': as dataset '{spec}' and sequence '{seq}': {first}; as a "
+                f"one-sequence dataset: {exc}") from None
         raise _config_error(first or exc, target) from None
     if len(names) == 1:
         return ds.load(names[0])
