@@ -214,7 +214,11 @@ class ResultsStore:
             columns = {r["name"] for r in con.execute("PRAGMA table_info(jobs)")}
             for column in ("fingerprint", "data_fingerprint", "failure_stage"):  # version 1
                 if column not in columns:
-                    con.execute(f"ALTER TABLE jobs ADD COLUMN {column} TEXT")
+                    try:
+                        con.execute(f"ALTER TABLE jobs ADD COLUMN {column} TEXT")
+                    except sqlite3.OperationalError as exc:  # another process was first
+                        if "duplicate column" not in str(exc):
+                            raise
             con.execute(f"PRAGMA user_version={SCHEMA_VERSION}")
 
     @property
