@@ -140,8 +140,9 @@ def run(
     if summary.n_input_failed:
         typer.echo(
             f"{summary.n_input_failed} job(s) did not run: their input failed (the sequence "
-            "did not load, or the perturbation or the estimator could not be made; reasons "
-            "above); fix it and run the same command again, they are retried", err=True)
+            "did not load, the perturbation could not be made, or the estimator could not be "
+            "created or refused a parameter; reasons above); fix it and run the same command "
+            "again, they are retried", err=True)
         raise typer.Exit(1)
 
 
