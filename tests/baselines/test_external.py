@@ -252,3 +252,21 @@ def test_external_results_round_trip_through_the_runner_into_the_table(tmp_path)
     assert at5.mean > 3 * at0.mean
     text = render(table, "md")
     assert "external" in text and "5°" in text
+
+
+def test_the_fingerprint_changes_when_the_results_are_replaced(tmp_path):
+    import os
+
+    est = External()
+    assert est.fingerprint({}) == est.version
+    (tmp_path / "euroc" / "V1").mkdir(parents=True)
+    result = tmp_path / "euroc" / "V1" / "none.tum"
+    result.write_text("0 0 0 0 0 0 0 1\n")
+    first = est.fingerprint({"dir": str(tmp_path)})
+    assert first.startswith(f"{est.version}+files.") and first == est.fingerprint(
+        {"dir": str(tmp_path)})
+    result.write_text("0 1 0 0 0 0 0 1\n")  # the external system was rerun
+    os.utime(result, ns=(result.stat().st_atime_ns, result.stat().st_mtime_ns + 10**9))
+    assert est.fingerprint({"dir": str(tmp_path)}) != first
+    with pytest.raises(ConfigError, match="is not a folder"):
+        est.fingerprint({"dir": str(tmp_path / "nope")})

@@ -182,6 +182,28 @@ class External:
         return {"dir": "", "format": "auto", "frame": "auto", "clock": "imu",
                 "anchor": "auto", "sequence_key": "", "seed": 0}
 
+    def fingerprint(self, params: Mapping[str, Any]) -> str:
+        """``version`` plus a hash of the result folder's listing (every file's relative
+        path, size and modification time): a results store reruns the imported jobs when the
+        external results were replaced. Without ``dir``, the version alone.
+
+        Raises:
+            ConfigError: ``dir`` is not a folder.
+        """
+        import hashlib
+
+        folder = str(params.get("dir") or "")
+        if not folder:
+            return str(self.version)
+        root = Path(folder)
+        if not root.is_dir():
+            raise ConfigError(f"external: 'dir' {folder} is not a folder")
+        h = hashlib.sha256()
+        for path in sorted(p for p in root.rglob("*") if p.is_file()):
+            st = path.stat()
+            h.update(f"{path.relative_to(root)}\0{st.st_size}\0{st.st_mtime_ns}\n".encode())
+        return f"{self.version}+files.{h.hexdigest()[:16]}"
+
     def run(self, seq: Sequence, params: Mapping[str, Any]) -> Estimate:
         """Import the external trajectory of this job.
 
