@@ -95,8 +95,8 @@ def run(
     rerun_failed: Annotated[bool, typer.Option(help="Run failed jobs again.")] = False,
     keep_stale: Annotated[bool, typer.Option(
         help="Keep stored rows made by another version of an estimator (or other weights of "
-        "a learned one) or on other simulated data instead of running those jobs "
-        "again.")] = False,
+        "a learned one), on other simulated data, or by another version of the metric or "
+        "perturbation code instead of running those jobs again.")] = False,
     diverge_fraction: Annotated[float, typer.Option(
         help="Divergence: failed when ate_posyaw > max(F x path length, --diverge-floor).")]
     = 0.1,
@@ -168,7 +168,7 @@ class _ProgressPrinter:
         if event.kind == "plan":
             skipped = f", {event.skipped} already done" if event.skipped else ""
             stale = (f" ({event.stale} of them again: their stored rows are from another "
-                     "version of the estimator or the data)") if event.stale else ""
+                     "version of the estimator, the data or the harness)") if event.stale else ""
             where = f" on {event.executor}" if event.executor else ""
             self.console.print(f"{event.total} job(s) to run{stale}{skipped}{where}")
             if event.total:

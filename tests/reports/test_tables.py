@@ -250,3 +250,22 @@ def test_rows_of_several_estimator_versions_are_named_in_the_note(tmp_path):
     assert "vinet pools rows of 2 versions (1.0.0+weights.aaaa, 1.0.0+weights.bbbb)" in t.note
     assert "imu-only pools" not in t.note
     assert "pools rows of 2 versions" in render(t, "md")
+
+
+def test_rows_of_several_metric_code_versions_are_named_in_the_note(tmp_path):
+    s = ResultsStore(tmp_path)
+    for seed, harness in enumerate(["metrics.1", "metrics.2"]):
+        s.record(ResultRow(JobSpec("synthetic", "s0", "a", {}, "none", seed), "done",
+                           metrics={"ate_posyaw": 1.0}, harness_fingerprint=harness))
+        s.record(ResultRow(JobSpec("synthetic", "s0", "a", {}, "rot=5deg", seed), "done",
+                           metrics={"ate_posyaw": 1.0},
+                           harness_fingerprint=harness + "+perturb.1"))
+    t = build_table(s.path, "calibration")
+    assert t.mixed_harness == ("metrics.1", "metrics.2")
+    assert "several metric or perturbation code versions are pooled (metrics.1, metrics.2)" in (
+        t.note)
+    one = ResultsStore(tmp_path / "one")  # perturbed and plain rows of one version: no note
+    for pert, harness in (("none", "metrics.1"), ("rot=5deg", "metrics.1+perturb.1")):
+        one.record(ResultRow(JobSpec("synthetic", "s0", "a", {}, pert, 0), "done",
+                             metrics={"ate_posyaw": 1.0}, harness_fingerprint=harness))
+    assert build_table(one.path, "calibration").mixed_harness == ()

@@ -1,5 +1,6 @@
-"""Stale rows: a stored job made by another version of its estimator (or other weights) is
-run again, unless ``keep_stale``; fingerprints, and stores written before they existed."""
+"""Stale rows: a stored job made by another version of its estimator (or other weights), on
+other simulated data or by other metric or perturbation code is run again, unless
+``keep_stale``; fingerprints, and stores written before they existed."""
 
 from __future__ import annotations
 
@@ -108,8 +109,9 @@ def test_current_fingerprints_default_to_the_version(tmp_path):
              JobSpec("tiny", "walk-0", "weighted", {"weights": str(weights)}),
              JobSpec("tiny", "walk-0", "no-such-estimator")]
     got = current_fingerprints(specs, _registry(), doubles.datasets())
-    assert [got[s.job_id] for s in specs] == [Fingerprint("0.1"), Fingerprint("0.1+7"),
-                                              Fingerprint(None)]
+    assert [got[s.job_id] for s in specs] == [Fingerprint("0.1", None, "metrics.1"),
+                                              Fingerprint("0.1+7", None, "metrics.1"),
+                                              Fingerprint(None, None, "metrics.1")]
 
 
 def test_a_version_1_store_gains_the_column_and_reads_its_versions(tmp_path):
@@ -120,17 +122,65 @@ def test_a_version_1_store_gains_the_column_and_reads_its_versions(tmp_path):
               dataset_registry=doubles.datasets())
     path = res / "results.sqlite"
     with sqlite3.connect(path) as con:  # what a version-1 file looked like
-        con.execute("ALTER TABLE jobs DROP COLUMN fingerprint")
-        con.execute("ALTER TABLE jobs DROP COLUMN data_fingerprint")
+        for column in ("fingerprint", "data_fingerprint", "harness_fingerprint"):
+            con.execute(f"ALTER TABLE jobs DROP COLUMN {column}")
         con.execute("PRAGMA user_version=1")
     store = ResultsStore(res)
     assert set(store.fingerprints().values()) == {Fingerprint("0.1")}  # estimator_version
     with sqlite3.connect(path) as con:
-        assert con.execute("PRAGMA user_version").fetchone()[0] == 2
+        assert con.execute("PRAGMA user_version").fetchone()[0] == 3
     again = run_sweep(dataset="tiny", estimators=["unseeded"], results=res, jobs=1,
                       timeout_s=120, params=[f"marker_dir={marks}"],
                       estimator_registry=_registry(), dataset_registry=doubles.datasets())
     assert (again.n_skipped, again.n_stale) == (2, 0)
+
+
+def test_rows_made_by_other_metric_or_perturbation_code_are_run_again(tmp_path, monkeypatch):
+    import vio_bench.metrics
+    import vio_bench.perturb
+
+    marks, res = tmp_path / "marks", tmp_path / "res"
+    marks.mkdir()
+
+    def sweep(**kw):
+        return run_sweep(dataset="tiny", estimators=["unseeded"], results=res,
+                         params=[f"marker_dir={marks}"], jobs=2, timeout_s=120,
+                         estimator_registry=_registry(), dataset_registry=doubles.datasets(),
+                         **kw)
+
+    assert sweep().n_done == 2 and sweep(perturb="rot=5deg").n_done == 2
+    assert sorted(r["harness_fingerprint"] for r in ResultsStore(res).rows()) == [
+        "metrics.1", "metrics.1", "metrics.1+perturb.1", "metrics.1+perturb.1"]
+    monkeypatch.setattr(vio_bench.perturb, "PERTURBATION_VERSION", 2)
+    assert sweep().n_skipped == 2  # unperturbed rows do not depend on the perturbation code
+    again = sweep(perturb="rot=5deg")
+    assert (again.n_done, again.n_stale) == (2, 2)
+    monkeypatch.setattr(vio_bench.metrics, "METRICS_VERSION", 2)
+    assert sweep(keep_stale=True).n_skipped == 2
+    again = sweep()
+    assert (again.n_done, again.n_stale) == (2, 2)
+    assert sorted(r["harness_fingerprint"] for r in ResultsStore(res).rows()) == [
+        "metrics.1+perturb.2", "metrics.1+perturb.2", "metrics.2", "metrics.2"]
+    assert len(doubles.markers(marks)) == 8
+
+
+def test_a_version_2_store_gains_the_harness_column_and_keeps_its_rows(tmp_path):
+    marks, res = tmp_path / "marks", tmp_path / "res"
+    marks.mkdir()
+
+    def sweep():
+        return run_sweep(dataset="tiny", estimators=["unseeded"], results=res, jobs=1,
+                         timeout_s=120, params=[f"marker_dir={marks}"],
+                         estimator_registry=_registry(), dataset_registry=doubles.datasets())
+
+    assert sweep().n_done == 2
+    with sqlite3.connect(res / "results.sqlite") as con:  # what a version-2 file looked like
+        con.execute("ALTER TABLE jobs DROP COLUMN harness_fingerprint")
+        con.execute("PRAGMA user_version=2")
+    again = sweep()  # an unknown harness fingerprint never makes a row stale
+    assert (again.n_skipped, again.n_stale) == (2, 0)
+    with sqlite3.connect(res / "results.sqlite") as con:
+        assert con.execute("PRAGMA user_version").fetchone()[0] == 3
 
 
 def test_rows_made_on_other_simulated_data_are_run_again(tmp_path):

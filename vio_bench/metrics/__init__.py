@@ -36,10 +36,16 @@ from vio_bench.metrics.rpe import (
     rpe_delta,
 )
 
+# Version of the metric values (definitions, alignment, association). Stored rows record it
+# and are run again when it changes, so bump it with any change of a metric's value;
+# ``tests/test_metrics_version.py`` fails until then.
+METRICS_VERSION = 1
+
 __all__ = [
     "DEFAULT_MAX_DIFF_NS",
     "KITTI_LENGTHS_M",
     "KITTI_STEP",
+    "METRICS_VERSION",
     "METRIC_KEYS",
     "RPG_FRACTIONS",
     "Alignment",

@@ -35,9 +35,15 @@ from vio_bench.perturb.sweep import expand_sweep
 
 KINDS: tuple[str, ...] = tuple(_kinds.KINDS)  # every kind's key, in canonical order
 
+# Version of what a perturbation does to a sequence (the draws for a seed and how they are
+# applied). Stored rows of perturbed jobs record it and are run again when it changes, so bump
+# it with any change of the perturbed data; ``tests/test_perturb_version.py`` fails until then.
+PERTURBATION_VERSION = 1
+
 __all__ = [
     "ACCEPTED_HELP",
     "KINDS",
+    "PERTURBATION_VERSION",
     "AugmentItem",
     "AugmentSpec",
     "FocalError",

@@ -227,7 +227,7 @@ def _figures(store: Any, out: Path, tables: list[TableItem], training_logs: Any,
 # provenance -------------------------------------------------------------------------------
 _PROV_COLUMNS = ("table", "estimator", "column", "job_id", "run_id", "status", "dataset",
                  "sequence", "seed", "perturbation", "metric", "value", "reason",
-                 "trajectory_path", "fingerprint")
+                 "trajectory_path", "fingerprint", "harness_fingerprint")
 
 
 def _provenance(out: Path, tables: list[TableItem], rows: list[dict[str, Any]],
@@ -254,7 +254,8 @@ def _provenance(out: Path, tables: list[TableItem], rows: list[dict[str, Any]],
                                   r["status"], r["dataset"], r["sequence"], r["seed"],
                                   r["perturbation"], metric, "" if value is None else value,
                                   r.get("reason") or "", r.get("trajectory_path") or "",
-                                  r.get("fingerprint") or r.get("estimator_version") or ""])
+                                  r.get("fingerprint") or r.get("estimator_version") or "",
+                                  r.get("harness_fingerprint") or ""])
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(_PROV_COLUMNS)

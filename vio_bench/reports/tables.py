@@ -171,6 +171,8 @@ class Table:
             input did not load): no result of the estimator, so not a FAILS either.
         mixed_fingerprints: estimators whose rows here were made by more than one version
             (their fingerprints, sorted): rows kept with ``--keep-stale``, pooled.
+        mixed_harness: versions of the metric or perturbation code, when the rows here were
+            made by more than one of either (e.g. ``("metrics.1", "metrics.2")``).
     """
 
     kind: str
@@ -183,6 +185,7 @@ class Table:
     datasets: tuple[str, ...] = ()
     n_input_failed: int = 0
     mixed_fingerprints: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
+    mixed_harness: tuple[str, ...] = ()
 
     def cell(self, estimator: str, key: str) -> Cell:
         return self.cells.get((estimator, key), Cell())
@@ -217,6 +220,9 @@ class Table:
                      "counted (run the sweep again once it loads)")
         for est, fps in sorted(self.mixed_fingerprints.items()):
             text += f"; {est} pools rows of {len(fps)} versions ({', '.join(fps)})"
+        if self.mixed_harness:
+            text += (f"; rows of several metric or perturbation code versions are pooled "
+                     f"({', '.join(self.mixed_harness)})")
         return text
 
 
@@ -391,6 +397,7 @@ def build_table(
         datasets=tuple(sorted({r["dataset"] for r in used})),
         n_input_failed=n_input_failed,
         mixed_fingerprints=_mixed_fingerprints(used),
+        mixed_harness=_mixed_harness(used),
     )
 
 
@@ -402,6 +409,17 @@ def _mixed_fingerprints(rows: list[dict[str, Any]]) -> dict[str, tuple[str, ...]
         if fp:
             seen.setdefault(r["estimator"], set()).add(str(fp))
     return {est: tuple(sorted(fps)) for est, fps in seen.items() if len(fps) > 1}
+
+
+def _mixed_harness(rows: list[dict[str, Any]]) -> tuple[str, ...]:
+    """The metric and perturbation code versions of ``rows`` of which there is more than one
+    (``metrics.1+perturb.1`` counts as ``metrics.1`` and ``perturb.1``)."""
+    seen: dict[str, set[str]] = {}
+    for r in rows:
+        for part in (r.get("harness_fingerprint") or "").split("+"):
+            if part:
+                seen.setdefault(part.partition(".")[0], set()).add(part)
+    return tuple(sorted(v for parts in seen.values() if len(parts) > 1 for v in parts))
 
 
 def _one_per_experiment(members: list[dict[str, Any]]) -> list[dict[str, Any]]:

@@ -1,8 +1,9 @@
 """``run_sweep``: the one library function behind ``vio-bench run``.
 
 It expands the grid and skips the jobs the store already has as done, by the estimator and on
-the data as they are now (a row made by another version of the estimator or its weights, or on
-other simulated data, is *stale* and is run again: :mod:`vio_bench.runner.fingerprint`), and,
+the data as they are now (a row made by another version of the estimator or its weights, on
+other simulated data, or by another version of the metric or perturbation code, is *stale*
+and is run again: :mod:`vio_bench.runner.fingerprint`), and,
 unless asked, those that failed (a job whose input failed to load has no result and always
 runs again). It runs the rest on an executor and writes one row per job plus the estimated
 trajectory as a TUM file (``RESULTS/trajectories/<job_id>.tum``) and the job's output
@@ -29,7 +30,7 @@ from vio_bench.runner.child import (
     JobPayload,
 )
 from vio_bench.runner.executors import make_executor
-from vio_bench.runner.fingerprint import current_fingerprints, stale_jobs
+from vio_bench.runner.fingerprint import current_fingerprints, harness_fingerprint, stale_jobs
 from vio_bench.runner.grid import (
     DEFAULT_TIMEOUT_S,
     JobSpec,
@@ -401,6 +402,7 @@ def _store_outcome(
         estimator_version=res.estimator_version,
         fingerprint=res.fingerprint,
         data_fingerprint=res.data_fingerprint,
+        harness_fingerprint=harness_fingerprint(spec.perturbation),
         versions=res.versions,
         git_rev=git_rev,
         run_id=run_id,

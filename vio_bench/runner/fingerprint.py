@@ -7,7 +7,10 @@ simulates a synthetic sequence. Fingerprints close that gap:
 - the estimator's: its ``version``, or what its optional ``fingerprint(params)`` returns (the
   learned estimators add the checkpoint's sha256);
 - the data's: what the dataset's optional ``fingerprint(name)`` returns (the simulator's code
-  hash; datasets read from disk have none).
+  hash; datasets read from disk have none);
+- the harness's: the versions of the metric code and, for a perturbed job, of the perturbation
+  code (:data:`vio_bench.metrics.METRICS_VERSION`, :data:`vio_bench.perturb.PERTURBATION_VERSION`),
+  e.g. ``metrics.1+perturb.1``.
 
 Each row records both; a sweep reruns a stored job whose fingerprint differs from the current
 one (a *stale* row) instead of silently keeping it. An unknown fingerprint (none recorded, or
@@ -33,17 +36,33 @@ class Fingerprint:
 
     estimator: str | None = None
     data: str | None = None
+    harness: str | None = None
 
     def differs(self, other: Fingerprint) -> bool:
         """True when a fingerprint known on both sides differs."""
-        return any(a is not None and b is not None and a != b
-                   for a, b in ((self.estimator, other.estimator), (self.data, other.data)))
+        pairs = ((self.estimator, other.estimator), (self.data, other.data),
+                 (self.harness, other.harness))
+        return any(a is not None and b is not None and a != b for a, b in pairs)
 
     def describe(self) -> str:
         parts = [self.estimator or "unknown version"]
         if self.data:
             parts.append(f"data {self.data}")
+        if self.harness:
+            parts.append(self.harness)
         return ", ".join(parts)
+
+
+def harness_fingerprint(perturbation: str) -> str:
+    """``metrics.<METRICS_VERSION>``, plus ``+perturb.<PERTURBATION_VERSION>`` for a job whose
+    perturbation is not ``"none"``: the harness code that decides the job's numbers."""
+    from vio_bench.metrics import METRICS_VERSION
+    from vio_bench.perturb import PERTURBATION_VERSION
+
+    out = f"metrics.{METRICS_VERSION}"
+    if perturbation != "none":
+        out += f"+perturb.{PERTURBATION_VERSION}"
+    return out
 
 
 def estimator_fingerprint(est: Any, params: Mapping[str, Any]) -> str:
@@ -92,7 +111,8 @@ def current_fingerprints(grid: Iterable[JobSpec], estimator_registry: Any = None
         seq = (spec.dataset, spec.sequence)
         if seq not in by_sequence:
             by_sequence[seq] = _or_none(spec, lambda s=spec: _data(s, opened, ds_reg))
-        out[spec.job_id] = Fingerprint(by_params[key], by_sequence[seq])
+        out[spec.job_id] = Fingerprint(by_params[key], by_sequence[seq],
+                                       harness_fingerprint(spec.perturbation))
     return out
 
 

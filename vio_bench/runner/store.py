@@ -7,9 +7,10 @@ moment leaves a consistent file: a ``done`` row is never reverted or duplicated,
 only by a new result of the same job (:meth:`ResultsStore.record` with ``replace_done``, for a
 row made by another version of the estimator: :mod:`vio_bench.runner.fingerprint`).
 
-Schema versions: 1 had no ``fingerprint``, ``data_fingerprint`` and ``failure_stage`` columns;
-a version-1 file gains them (empty) when this version opens it; its rows' estimator
-fingerprints read as their ``estimator_version``, their data fingerprints as unknown.
+Schema versions: 1 had no ``fingerprint``, ``data_fingerprint`` and ``failure_stage`` columns,
+2 no ``harness_fingerprint``; an older file gains them (empty) when this version opens it; its
+rows' estimator fingerprints read as their ``estimator_version``, their data and harness
+fingerprints as unknown.
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ from vio_bench.core.errors import ConfigError
 from vio_bench.runner.fingerprint import Fingerprint
 from vio_bench.runner.grid import JobSpec, canonical_json
 
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
 STORE_FILENAME = "results.sqlite"
 DONE, FAILED, STARTED = "done", "failed", "started"
 
@@ -66,6 +67,7 @@ CREATE TABLE IF NOT EXISTS jobs (
     estimator_version TEXT,
     fingerprint TEXT,
     data_fingerprint TEXT,
+    harness_fingerprint TEXT,
     versions_json TEXT,
     git_rev TEXT,
     started_at TEXT,
@@ -142,6 +144,8 @@ class ResultRow:
             e.g. the weights' hash: :func:`~vio_bench.runner.fingerprint.estimator_fingerprint`).
         data_fingerprint: the dataset's fingerprint of the sequence (the simulator's code
             version), or ``None`` when the dataset has none.
+        harness_fingerprint: the metric (and, if perturbed, perturbation) code versions
+            (:func:`~vio_bench.runner.fingerprint.harness_fingerprint`).
         versions: package name -> version (vio-bench, numpy, the estimator's package, ...).
         git_rev: ``git rev-parse HEAD`` of the project's source tree, or ``None``.
         run_id: the ``vio-bench run`` invocation that produced the row.
@@ -167,6 +171,7 @@ class ResultRow:
     estimator_version: str | None = None
     fingerprint: str | None = None
     data_fingerprint: str | None = None
+    harness_fingerprint: str | None = None
     versions: Mapping[str, str] = field(default_factory=dict)
     git_rev: str | None = None
     run_id: str | None = None
@@ -204,7 +209,7 @@ class ResultsStore:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         with self._connect() as con:
             version = con.execute("PRAGMA user_version").fetchone()[0]
-            if version not in (0, 1, SCHEMA_VERSION):
+            if version not in (0, 1, 2, SCHEMA_VERSION):
                 raise ConfigError(
                     f"{self.path}: results store has schema version {version}, "
                     f"this vio-bench reads versions 1 to {SCHEMA_VERSION}"
@@ -212,7 +217,8 @@ class ResultsStore:
             con.execute("PRAGMA journal_mode=WAL")
             con.executescript(_SCHEMA)
             columns = {r["name"] for r in con.execute("PRAGMA table_info(jobs)")}
-            for column in ("fingerprint", "data_fingerprint", "failure_stage"):  # version 1
+            for column in ("fingerprint", "data_fingerprint", "failure_stage",  # version 1
+                           "harness_fingerprint"):  # version 2
                 if column not in columns:
                     try:
                         con.execute(f"ALTER TABLE jobs ADD COLUMN {column} TEXT")
@@ -282,8 +288,9 @@ class ResultsStore:
         with self._connect() as con:
             rows = con.execute(
                 "SELECT job_id, COALESCE(fingerprint, estimator_version) AS fp, "
-                "data_fingerprint FROM jobs").fetchall()
-        out = {r["job_id"]: Fingerprint(r["fp"], r["data_fingerprint"]) for r in rows}
+                "data_fingerprint, harness_fingerprint FROM jobs").fetchall()
+        out = {r["job_id"]: Fingerprint(r["fp"], r["data_fingerprint"], r["harness_fingerprint"])
+               for r in rows}
         if job_ids is not None:
             wanted = set(job_ids)
             out = {k: v for k, v in out.items() if k in wanted}
@@ -359,6 +366,7 @@ class ResultsStore:
             "estimator_version": row.estimator_version,
             "fingerprint": row.fingerprint,
             "data_fingerprint": row.data_fingerprint,
+            "harness_fingerprint": row.harness_fingerprint,
             "versions_json": _dumps(dict(row.versions)),
             "git_rev": row.git_rev,
             "started_at": row.started_at,
