@@ -41,7 +41,10 @@ class Estimator(Protocol):
     never looks at the frames (the runner then prepares no frame cache for it), and
     ``fingerprint(params) -> str`` when something besides ``version`` decides its results (a
     learned estimator's weights): the results store reruns jobs whose rows were made with
-    another fingerprint (:mod:`vio_bench.runner.fingerprint`; default: ``version``).
+    another fingerprint (:mod:`vio_bench.runner.fingerprint`; default: ``version``), and
+    ``check_params(params)``, raising :class:`~vio_bench.core.errors.ConfigError` for parameter
+    values ``run`` would refuse: a sweep calls it with every job's parameters before any job
+    starts, so a typo fails the command instead of every job.
     """
 
     name: str

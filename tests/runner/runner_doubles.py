@@ -331,6 +331,22 @@ class Picky(Unseeded):
         return super().run(seq, params)
 
 
+class Checked(Picky):
+    """:class:`Picky` with the optional ``check_params`` hook: a sweep refuses a bad ``mode``
+    before any job starts. Records every call in ``checked`` (a class attribute)."""
+
+    name = "checked"
+    checked: list[dict[str, Any]] = []
+
+    def check_params(self, params: dict[str, Any]) -> dict[str, Any]:
+        from vio_bench.core.errors import ConfigError
+
+        Checked.checked.append(dict(params))
+        if params["mode"] not in ("a", "b"):
+            raise ConfigError(f"parameter 'mode' must be 'a' or 'b', got {params['mode']!r}")
+        return dict(params)
+
+
 class Weighted(Unseeded):
     """Returns the ground truth, shifted by the number in its ``weights`` file; the file's
     text is part of its fingerprint, as a learned estimator's weights are. The text

@@ -93,3 +93,22 @@ def test_a_parameter_the_estimator_refuses_is_an_input_failure(tmp_path):
     (row,) = ResultsStore(tmp_path / "res").rows()
     assert row["failure_stage"] == "input" and "must be 'a' or 'b', got 'c'" in row["reason"]
     assert sweep("c").n_input_failed == 1  # retried: still refused
+
+
+def test_an_estimator_that_checks_its_parameters_refuses_them_before_the_sweep(tmp_path):
+    reg = doubles.estimators("unseeded")
+    reg.register("checked", doubles.Checked, "tests")
+    doubles.Checked.checked.clear()
+
+    def sweep(mode):
+        return run_sweep(dataset="tiny", estimators=["checked", "unseeded"],
+                         results=tmp_path / "res", sequences=["walk-0"],
+                         params=[f"checked.mode={mode}"], jobs=1, timeout_s=120,
+                         estimator_registry=reg, dataset_registry=doubles.datasets())
+
+    with pytest.raises(ConfigError, match="^checked: parameter 'mode' must be 'a' or 'b', "
+                                          "got 'c'$"):
+        sweep("c")
+    assert ResultsStore(tmp_path / "res").count() == 0  # nothing ran, nothing recorded
+    assert doubles.Checked.checked[-1]["mode"] == "c"  # it saw the effective parameters
+    assert sweep("b").n_done == 2

@@ -182,6 +182,23 @@ class External:
         return {"dir": "", "format": "auto", "frame": "auto", "clock": "imu",
                 "anchor": "auto", "sequence_key": "", "seed": 0}
 
+    def check_params(self, params: Mapping[str, Any]) -> dict[str, Any]:
+        """The defaults merged with ``params``, checked (a ``dir`` given must be a folder).
+
+        Raises:
+            ConfigError: an unknown key or an invalid value.
+        """
+        p = merge_params(self.default_params(), params, self.name)
+        for key, allowed in (("format", FORMATS), ("frame", FRAMES), ("clock", CLOCKS),
+                             ("anchor", ANCHORS)):
+            if p[key] not in allowed:
+                raise ConfigError(f"{self.name}: parameter '{key}' = {p[key]!r}; expected one "
+                                  f"of {', '.join(allowed)}")
+        folder = str(p["dir"] or "")
+        if folder and not Path(folder).expanduser().is_dir():
+            raise ConfigError(f"external: 'dir' {folder} is not a folder")
+        return p
+
     def fingerprint(self, params: Mapping[str, Any]) -> str:
         """``version`` plus a hash of the result folder's listing (every file's relative
         path, size and modification time): a results store reruns the imported jobs when the
@@ -223,12 +240,7 @@ class External:
                 looked for), a malformed file, stamps that miss the sequence.
             ConfigError: invalid parameter values.
         """
-        p = merge_params(self.default_params(), params, self.name)
-        for key, allowed in (("format", FORMATS), ("frame", FRAMES), ("clock", CLOCKS),
-                             ("anchor", ANCHORS)):
-            if p[key] not in allowed:
-                raise ConfigError(f"{self.name}: parameter '{key}' = {p[key]!r}; expected one "
-                                  f"of {', '.join(allowed)}")
+        p = self.check_params(params)
         pert = perturbation_of(seq)
         seed = int(p["seed"])
         what = f"{seq.id} (perturbation {pert}, seed {seed})"

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from vio_bench.baselines.common.initial import DEFAULT_INIT, initialise
+from vio_bench.baselines.common.initial import DEFAULT_INIT, check_init_mode, initialise
 from vio_bench.baselines.common.integrator import StrapdownIntegrator
 from vio_bench.baselines.common.output import PoseCollector, check_divergence
 from vio_bench.baselines.common.params import merge_params
@@ -53,6 +53,19 @@ class ImuOnly:
         """
         return {"init": DEFAULT_INIT, "max_position_m": 1.0e6}
 
+    def check_params(self, params: Mapping[str, Any]) -> dict[str, Any]:
+        """The defaults merged with ``params``, checked.
+
+        Raises:
+            ConfigError: an unknown key or an invalid value.
+        """
+        p = merge_params(self.default_params(), params, self.name)
+        bound = p["max_position_m"]
+        if not bound > 0:
+            raise ConfigError(f"{self.name}: parameter 'max_position_m' must be > 0, got {bound}")
+        check_init_mode(p["init"])
+        return p
+
     def run(self, seq: Sequence, params: Mapping[str, Any]) -> Estimate:
         """Dead-reckon ``seq``.
 
@@ -69,10 +82,8 @@ class ImuOnly:
                 position beyond ``max_position_m``).
             ConfigError: invalid parameters.
         """
-        p = merge_params(self.default_params(), params, self.name)
+        p = self.check_params(params)
         bound = p["max_position_m"]
-        if not bound > 0:
-            raise ConfigError(f"{self.name}: parameter 'max_position_m' must be > 0, got {bound}")
         init = initialise(seq, p["init"])
         start = NavState.from_initial(init.state)
         bias = ImuBias(init.state.gyro_bias, init.state.accel_bias)

@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from vio_bench.baselines.common.initial import DEFAULT_INIT, initialise
+from vio_bench.baselines.common.initial import DEFAULT_INIT, check_init_mode, initialise
 from vio_bench.baselines.common.output import PoseCollector
 from vio_bench.baselines.common.params import merge_params
 from vio_bench.core.events import FrameEvent, event_stream
@@ -38,6 +38,16 @@ class ZeroMotion:
         """
         return {"init": DEFAULT_INIT}
 
+    def check_params(self, params: Mapping[str, Any]) -> dict[str, Any]:
+        """The defaults merged with ``params``, checked.
+
+        Raises:
+            ConfigError: an unknown key or an invalid value.
+        """
+        p = merge_params(self.default_params(), params, self.name)
+        check_init_mode(p["init"])
+        return p
+
     def run(self, seq: Sequence, params: Mapping[str, Any]) -> Estimate:
         """Repeat the initial pose.
 
@@ -53,7 +63,7 @@ class ZeroMotion:
             EstimatorFailure: no ground truth to start from.
             ConfigError: invalid parameters.
         """
-        p = merge_params(self.default_params(), params, self.name)
+        p = self.check_params(params)
         init = initialise(seq, p["init"])
         T = np.asarray(init.state.T_W_I)
         out = PoseCollector()

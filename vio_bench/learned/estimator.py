@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from vio_bench.baselines.common.initial import DEFAULT_INIT, initialise
+from vio_bench.baselines.common.initial import DEFAULT_INIT, check_init_mode, initialise
 from vio_bench.baselines.common.output import PoseCollector, check_divergence
 from vio_bench.baselines.common.params import merge_params
 from vio_bench.core.errors import ConfigError, EstimatorFailure
@@ -130,6 +130,20 @@ class LearnedEstimator:
             raise EstimatorFailure(msg)
         return path
 
+    def check_params(self, params: Mapping[str, Any]) -> dict[str, Any]:
+        """The defaults merged with ``params``, checked (a ``checkpoint`` given must exist).
+
+        Raises:
+            ConfigError: an unknown key or an invalid value.
+        """
+        p = merge_params(self.default_params(), params, self.name)
+        if p["threads"] < 1:
+            raise ConfigError(f"{self.name}: parameter 'threads' must be >= 1")
+        check_init_mode(p["init"])
+        if p["checkpoint"]:
+            self.checkpoint_path(p)
+        return p
+
     def fingerprint(self, params: Mapping[str, Any]) -> str:
         """``version`` plus the first 16 hex digits of the selected weights' sha256: the
         results store reruns a job whose row was made with other weights.
@@ -168,9 +182,7 @@ class LearnedEstimator:
 
         from vio_bench.learned.data import resize_frame
 
-        p = merge_params(self.default_params(), params, self.name)
-        if p["threads"] < 1:
-            raise ConfigError(f"{self.name}: parameter 'threads' must be >= 1")
+        p = self.check_params(params)
         torch.set_num_threads(int(p["threads"]))
         model, card, path = self.load(p)
         init = initialise(seq, p["init"])

@@ -39,7 +39,7 @@ from vio_bench.runner.grid import (
     seed_list,
 )
 from vio_bench.runner.job import JobOutcome
-from vio_bench.runner.params import resolve_params
+from vio_bench.runner.params import effective_params, resolve_params
 from vio_bench.runner.store import DONE, FAILED, ResultRow, ResultsStore
 
 log = logging.getLogger(__name__)
@@ -146,7 +146,8 @@ def plan_sweep(
     dataset_registry: Any = None,
 ) -> list[JobSpec]:
     """The grid of a sweep (see :func:`run_sweep` for the arguments), validated: estimators
-    exist, ``--param`` keys and values fit, perturbation specs parse."""
+    exist, ``--param`` keys and values fit (types, and the values an estimator's optional
+    ``check_params`` refuses), perturbation specs parse, the sequences given exist."""
     from vio_bench import registry
 
     # cheap checks first: creating estimators may import torch or GTSAM
@@ -158,10 +159,20 @@ def plan_sweep(
     if not names:
         raise ConfigError("no estimators registered (is vio-bench installed?)")
     defaults: dict[str, dict[str, Any]] = {}
+    made: dict[str, Any] = {}
     for name in names:
-        est = est_reg.create(name)  # PluginError if unknown or malformed
-        defaults[name] = dict(est.default_params())
+        made[name] = est_reg.create(name)  # PluginError if unknown or malformed
+        defaults[name] = dict(made[name].default_params())
     overrides = resolve_params(params, defaults)
+    for name, est in made.items():  # values the estimator refuses (optional hook)
+        check = getattr(est, "check_params", None)
+        if callable(check):
+            try:
+                check(effective_params(defaults[name], overrides.get(name, {}), seed_values[0]))
+            except ConfigError as exc:
+                text = str(exc)
+                raise ConfigError(text if text.startswith(f"{name}:") else f"{name}: {text}"
+                                  ) from None
     if sequences:
         seq_names = list(sequences)
         check = getattr(ds_reg.open(dataset), "check_name", None)

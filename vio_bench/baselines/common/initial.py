@@ -66,6 +66,12 @@ class Initialisation:
         }
 
 
+def check_init_mode(mode: str) -> None:
+    """Raise :class:`ConfigError` unless ``mode`` is one of :data:`INIT_MODES`."""
+    if mode not in INIT_MODES:
+        raise ConfigError(f"parameter 'init': unknown mode {mode!r}; expected one of {INIT_MODES}")
+
+
 def initialise(seq: Sequence, mode: str = DEFAULT_INIT) -> Initialisation:
     """Choose the start frame and state of ``seq`` under the policy ``mode``.
 
@@ -80,8 +86,7 @@ def initialise(seq: Sequence, mode: str = DEFAULT_INIT) -> Initialisation:
         ConfigError: unknown ``mode``.
         EstimatorFailure: no ground truth, no frame inside its span, or a non-finite state.
     """
-    if mode not in INIT_MODES:
-        raise ConfigError(f"parameter 'init': unknown mode {mode!r}; expected one of {INIT_MODES}")
+    check_init_mode(mode)
     if seq.groundtruth is None or len(seq.groundtruth.trajectory) == 0:
         raise EstimatorFailure(
             f"sequence {seq.id} has no ground truth to take the initial state from "

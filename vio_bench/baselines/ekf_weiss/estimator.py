@@ -35,14 +35,14 @@ from typing import Any
 
 import numpy as np
 
-from vio_bench.baselines.common.initial import DEFAULT_INIT, initialise
+from vio_bench.baselines.common.initial import DEFAULT_INIT, check_init_mode, initialise
 from vio_bench.baselines.common.output import PoseCollector
 from vio_bench.baselines.common.params import merge_params
 from vio_bench.baselines.ekf_weiss.filter import DriftNoise, HealthLimits, WeissEkf
 from vio_bench.baselines.ekf_weiss.lie import log3
 from vio_bench.baselines.ekf_weiss.propagation import ImuNoiseDiag
 from vio_bench.baselines.ekf_weiss.state import NominalState, StateLayout
-from vio_bench.baselines.vo_mono.params import build_vo, vo_default_params
+from vio_bench.baselines.vo_mono.params import build_vo, check_vo_params, vo_default_params
 from vio_bench.core import se3, so3
 from vio_bench.core.errors import ConfigError
 from vio_bench.core.events import FrameEvent, ImuEvent, event_stream
@@ -154,6 +154,23 @@ class EkfWeiss:
         out.update(vo_default_params())
         return out
 
+    def check_params(self, params: Mapping[str, Any]) -> dict[str, Any]:
+        """The defaults merged with ``params``, checked.
+
+        Raises:
+            ConfigError: an unknown key or an invalid value.
+        """
+        p = merge_params(self.default_params(), params, self.name)
+        for key in ("vo_sigma_pos_m", "vo_sigma_rot_deg", "gate_chi2", "imu_noise_scale"):
+            if not p[key] > 0:
+                raise ConfigError(f"{self.name}: parameter '{key}' must be > 0, got {p[key]}")
+        if not p["vo_sigma_pos_rel"] >= 0:
+            got = p["vo_sigma_pos_rel"]
+            raise ConfigError(f"{self.name}: parameter 'vo_sigma_pos_rel' must be >= 0, got {got}")
+        check_init_mode(p["init"])
+        check_vo_params(p)
+        return p
+
     def run(self, seq: Sequence, params: Mapping[str, Any]) -> Estimate:
         """Estimate the trajectory of ``seq``.
 
@@ -175,8 +192,7 @@ class EkfWeiss:
                 ground truth for the initial state.
             ConfigError: invalid parameters.
         """
-        p = merge_params(self.default_params(), params, self.name)
-        return _Run(self, seq, p).execute()
+        return _Run(self, seq, self.check_params(params)).execute()
 
 
 class EkfWeissCalib(EkfWeiss):
@@ -191,12 +207,7 @@ class _Run:
     """One run of the estimator over one sequence (keeps the loop's state together)."""
 
     def __init__(self, est: EkfWeiss, seq: Sequence, p: dict[str, Any]) -> None:
-        for key in ("vo_sigma_pos_m", "vo_sigma_rot_deg", "gate_chi2", "imu_noise_scale"):
-            if not p[key] > 0:
-                raise ConfigError(f"{est.name}: parameter '{key}' must be > 0, got {p[key]}")
-        if not p["vo_sigma_pos_rel"] >= 0:
-            got = p["vo_sigma_pos_rel"]
-            raise ConfigError(f"{est.name}: parameter 'vo_sigma_pos_rel' must be >= 0, got {got}")
+        """``p``: parameters checked by :meth:`EkfWeiss.check_params`."""
         self.est, self.seq, self.p = est, seq, p
         self.init = initialise(seq, p["init"])
         self.layout = StateLayout(calib=est.calibrates)

@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from vio_bench.baselines.common.initial import Initialisation, initialise
+from vio_bench.baselines.common.initial import Initialisation, check_init_mode, initialise
 from vio_bench.baselines.common.output import PoseCollector
 from vio_bench.baselines.common.params import merge_params
 from vio_bench.baselines.gtsam_vio.imu import effective_noise
@@ -68,6 +68,17 @@ class GtsamVio:
         """One line per parameter: ``key (type, default): meaning``."""
         return params_doc()
 
+    def check_params(self, params: Mapping[str, Any]) -> dict[str, Any]:
+        """The defaults merged with ``params``, checked.
+
+        Raises:
+            ConfigError: an unknown key or an invalid value.
+        """
+        merged = merge_params(self.default_params(), params, self.name)
+        check_init_mode(merged["init"])
+        split_params(merged)
+        return merged
+
     def run(self, seq: Sequence, params: Mapping[str, Any]) -> Estimate:
         """Estimate ``T_W_I`` at every camera frame of ``seq`` from its start frame on.
 
@@ -86,7 +97,7 @@ class GtsamVio:
                 divergence, with the reason.
             ConfigError: invalid parameters.
         """
-        merged = merge_params(self.default_params(), params, self.name)
+        merged = self.check_params(params)
         fe_params, be_params = split_params(merged)
         init = initialise(seq, merged["init"])
         camera = _camera_for_images(seq)

@@ -23,10 +23,10 @@ from typing import Any
 
 import numpy as np
 
-from vio_bench.baselines.common.initial import DEFAULT_INIT, initialise
+from vio_bench.baselines.common.initial import DEFAULT_INIT, check_init_mode, initialise
 from vio_bench.baselines.common.output import PoseCollector
 from vio_bench.baselines.common.params import merge_params
-from vio_bench.baselines.vo_mono.params import build_vo, vo_default_params
+from vio_bench.baselines.vo_mono.params import build_vo, check_vo_params, vo_default_params
 from vio_bench.core import se3
 from vio_bench.core.errors import EstimatorFailure
 from vio_bench.core.events import FrameEvent, event_stream
@@ -63,6 +63,17 @@ class VoMono:
         """
         return {"init": DEFAULT_INIT, **vo_default_params()}
 
+    def check_params(self, params: Mapping[str, Any]) -> dict[str, Any]:
+        """The defaults merged with ``params``, checked.
+
+        Raises:
+            ConfigError: an unknown key or an invalid value.
+        """
+        p = merge_params(self.default_params(), params, self.name)
+        check_init_mode(p["init"])
+        check_vo_params(p)
+        return p
+
     def run(self, seq: Sequence, params: Mapping[str, Any]) -> Estimate:
         """Run the odometry over ``seq``.
 
@@ -81,7 +92,7 @@ class VoMono:
             EstimatorFailure: no ground truth, ground truth not covering the first session, or
                 an odometry that never initialised.
         """
-        p = merge_params(self.default_params(), params, self.name)
+        p = self.check_params(params)
         init = initialise(seq, p["init"])
         vo = build_vo(seq, p)
         gt = seq.groundtruth.trajectory  # initialise() checked it exists

@@ -39,6 +39,13 @@ def vo_default_params() -> dict[str, Any]:
     return {**vo, **{FRONTEND_PREFIX + k: v for k, v in asdict(fe).items()}}
 
 
+def check_vo_params(params: Mapping[str, Any]) -> None:
+    """Raise ``ConfigError`` for an odometry or front-end value out of range (as
+    :func:`build_vo` would, without a sequence)."""
+    VoParams().updated(dict(params), VO_PREFIX)
+    FrontendParams.from_mapping(params, FRONTEND_PREFIX)
+
+
 def tracked_camera(seq: Sequence) -> PinholeCamera:
     """The calibration's camera at the resolution of the sequence's images."""
     cam = seq.calib.camera
