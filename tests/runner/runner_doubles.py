@@ -333,7 +333,8 @@ class Picky(Unseeded):
 
 class Checked(Picky):
     """:class:`Picky` with the optional ``check_params`` hook: a sweep refuses a bad ``mode``
-    before any job starts. Records every call in ``checked`` (a class attribute)."""
+    before any job starts; ``mode=boom`` makes the hook itself fail (a plugin's bug). Records
+    every call in ``checked`` (a class attribute)."""
 
     name = "checked"
     checked: list[dict[str, Any]] = []
@@ -342,6 +343,8 @@ class Checked(Picky):
         from vio_bench.core.errors import ConfigError
 
         Checked.checked.append(dict(params))
+        if params["mode"] == "boom":
+            raise KeyError("a bug in the hook")
         if params["mode"] not in ("a", "b"):
             raise ConfigError(f"parameter 'mode' must be 'a' or 'b', got {params['mode']!r}")
         return dict(params)

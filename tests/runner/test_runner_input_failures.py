@@ -112,3 +112,6 @@ def test_an_estimator_that_checks_its_parameters_refuses_them_before_the_sweep(t
     assert ResultsStore(tmp_path / "res").count() == 0  # nothing ran, nothing recorded
     assert doubles.Checked.checked[-1]["mode"] == "c"  # it saw the effective parameters
     assert sweep("b").n_done == 2
+    # a hook that fails by itself does not stop the sweep: the jobs run and say what is wrong
+    boom = sweep("boom")
+    assert (boom.n_input_failed, boom.n_skipped) == (1, 1)

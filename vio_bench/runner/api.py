@@ -173,6 +173,9 @@ def plan_sweep(
                 text = str(exc)
                 raise ConfigError(text if text.startswith(f"{name}:") else f"{name}: {text}"
                                   ) from None
+            except Exception as exc:  # noqa: BLE001 - a plugin's bug: its jobs say what
+                log.warning("%s: check_params raised %s: %s (its jobs run and report it)",
+                            name, type(exc).__name__, exc)
     if sequences:
         seq_names = list(sequences)
         check = getattr(ds_reg.open(dataset), "check_name", None)
