@@ -137,6 +137,9 @@ def run(
         f"{summary.n_jobs} job(s): {summary.n_done} done, {summary.n_failed} failed, "
         f"{summary.n_skipped} already in the store; results in {summary.store_path}"
     )
+    if summary.n_reevaluated:
+        typer.echo(f"{summary.n_reevaluated} stored row(s) evaluated again from their "
+                   "trajectories: the metric code changed since they were made")
     if summary.n_input_failed:
         typer.echo(
             f"{summary.n_input_failed} job(s) did not run: their input failed (the sequence "

@@ -3,7 +3,8 @@
 It expands the grid and skips the jobs the store already has as done, by the estimator and on
 the data as they are now (a row made by another version of the estimator or its weights, on
 other simulated data, or by another version of the metric or perturbation code, is *stale*
-and is run again: :mod:`vio_bench.runner.fingerprint`), and,
+and is run again: :mod:`vio_bench.runner.fingerprint`; one made by other metric code alone is
+evaluated again from its stored trajectory: :mod:`vio_bench.runner.reevaluate`), and,
 unless asked, those that failed (a job whose input failed to load has no result and always
 runs again). It runs the rest on an executor and writes one row per job plus the estimated
 trajectory as a TUM file (``RESULTS/trajectories/<job_id>.tum``) and the job's output
@@ -40,6 +41,7 @@ from vio_bench.runner.grid import (
 )
 from vio_bench.runner.job import JobOutcome
 from vio_bench.runner.params import effective_params, resolve_params
+from vio_bench.runner.reevaluate import metrics_only_change, reevaluate
 from vio_bench.runner.store import DONE, FAILED, ResultRow, ResultsStore
 
 log = logging.getLogger(__name__)
@@ -98,6 +100,9 @@ class SweepSummary:
             such rows are not results, and the next sweep runs them again.
         failures: ``(job label, reason)`` of the jobs that failed now.
         job_ids: ids of every job in the grid, in grid order.
+        n_reevaluated: stored rows, stale only because the metric code changed, that were
+            evaluated again from their trajectories instead of run (counted in ``n_skipped``;
+            :mod:`vio_bench.runner.reevaluate`).
     """
 
     run_id: str
@@ -110,6 +115,7 @@ class SweepSummary:
     job_ids: list[str] = field(default_factory=list)
     n_stale: int = 0
     n_input_failed: int = 0
+    n_reevaluated: int = 0
 
 
 def git_revision(path: Path | None = None) -> str | None:
@@ -257,10 +263,22 @@ def run_sweep(
     stored = store.statuses(j.job_id for j in grid)
     skip = {DONE} | (set() if rerun_failed else {FAILED})
     stale: set[str] = set()
+    n_reevaluated = 0
     if stored and not keep_stale:
         kept = [j for j in grid if j.job_id in stored]
-        stale = stale_jobs(current_fingerprints(kept, estimator_registry, dataset_registry),
-                           store.fingerprints(stored))
+        current = current_fingerprints(kept, estimator_registry, dataset_registry)
+        old = store.fingerprints(stored)
+        stale = stale_jobs(current, old)
+        # only the metric code changed: evaluate the stored trajectories instead of running
+        metric_only = {j for j in stale if metrics_only_change(current[j], old[j])}
+        if metric_only:
+            n_reevaluated, rerun = reevaluate(
+                store, [j for j in kept if j.job_id in metric_only], current,
+                divergence_fraction=divergence_fraction, divergence_floor_m=divergence_floor_m,
+                estimator_registry=estimator_registry, dataset_registry=dataset_registry)
+            stale -= metric_only - rerun
+            log.warning("%d stored row(s) evaluated again from their trajectories: the metric "
+                        "code changed (%s)", n_reevaluated, harness_fingerprint("none"))
         _log_stale(stale, grid, store)
     # a job whose input failed (the sequence did not load, ...) has no result: run it again
     retry = store.input_failures(stored) if stored else set()
@@ -273,8 +291,8 @@ def run_sweep(
         "estimators": sorted({j.estimator for j in grid}), "perturb": perturb,
         "sweeps": list(sweeps), "seeds": seeds if isinstance(seeds, int) else list(seeds),
         "params": list(params), "executor": executor, "jobs": jobs, "timeout_s": timeout_s,
-        "rerun_failed": rerun_failed, "keep_stale": keep_stale,
-        "n_stale": len(stale), "divergence_fraction": divergence_fraction,
+        "rerun_failed": rerun_failed, "keep_stale": keep_stale, "n_stale": len(stale),
+        "n_reevaluated": n_reevaluated, "divergence_fraction": divergence_fraction,
         "divergence_floor_m": divergence_floor_m, "n_jobs": len(grid), "n_todo": len(todo),
         "git_rev": git_rev,
     })
@@ -316,7 +334,8 @@ def run_sweep(
     elif progress:
         progress(SweepEvent("plan", 0, skipped=n_skipped))
     summary = SweepSummary(run_id, store.path, len(grid), n_skipped, n_done, n_failed,
-                           failures, [j.job_id for j in grid], len(stale), n_input_failed)
+                           failures, [j.job_id for j in grid], len(stale), n_input_failed,
+                           n_reevaluated)
     store.end_run(run_id, {"n_done": n_done, "n_failed": n_failed, "n_skipped": n_skipped})
     return summary
 

@@ -300,15 +300,32 @@ def run_payload(payload: JobPayload) -> ChildResult:
     harness["child_total_s"] = time.perf_counter() - t_start
     values = {k: (v.item() if isinstance(v, np.generic) else v) for k, v in row.items()}
     common["metrics"] = values
-    ate = float(values.get("ate_posyaw", math.nan))
-    limit = max(payload.divergence_fraction * float(values.get("path_length", 0.0) or 0.0),
-                payload.divergence_floor_m)
-    if not math.isfinite(ate):
-        return _failed("ate_posyaw is not finite", **common)
-    # A floor row (e.g. zero-motion) is a reference level, not an estimate that can diverge.
-    if ate > limit and getattr(est, "divergence_check", True):
-        return _failed(f"diverged: ate_posyaw {ate:.3g} m > limit {limit:.3g} m", **common)
+    reason = metric_failure(values, payload.divergence_fraction, payload.divergence_floor_m,
+                            getattr(est, "divergence_check", True))
+    if reason:
+        return _failed(reason, **common)
     return ChildResult(status="done", **common)
+
+
+# reasons of the failures that the metric row decides (re-evaluation recomputes them)
+METRIC_FAILURE_PREFIXES = ("ate_posyaw is not finite", "diverged: ", "metrics: ")
+
+
+def metric_failure(values: dict[str, Any], divergence_fraction: float,
+                   divergence_floor_m: float, divergence_check: bool = True) -> str | None:
+    """The failure reason a metric row implies, or ``None``: a non-finite ``ate_posyaw``, or
+    divergence (ATE above ``max(divergence_fraction * path length, divergence_floor_m)``,
+    unless ``divergence_check`` is off: a floor row such as ``zero-motion`` is a reference
+    level, not an estimate that can diverge)."""
+    raw = values.get("ate_posyaw")
+    ate = math.nan if raw is None else float(raw)
+    if not math.isfinite(ate):
+        return "ate_posyaw is not finite"
+    limit = max(divergence_fraction * float(values.get("path_length", 0.0) or 0.0),
+                divergence_floor_m)
+    if ate > limit and divergence_check:
+        return f"diverged: ate_posyaw {ate:.3g} m > limit {limit:.3g} m"
+    return None
 
 
 def _watch_parent(ppid: int, period_s: float = 0.5) -> None:

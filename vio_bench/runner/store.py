@@ -391,6 +391,29 @@ class ResultsStore:
                 list(cols.values()),
             )
 
+    def update_evaluation(self, job_id: str, *, status: str, reason: str,
+                          metrics: Mapping[str, Any], harness_fingerprint: str | None) -> None:
+        """Replace a stored row's metrics and the outcome they decide (the row was evaluated
+        again from its trajectory by other metric code); what the run recorded stays."""
+        if status not in (DONE, FAILED):
+            raise ValueError(f"a result row is 'done' or 'failed', not '{status}'")
+        cols: dict[str, Any] = {
+            "status": status, "reason": reason or None, "metrics_json": _dumps(dict(metrics)),
+            **{c: _number(metrics.get(c)) for c in METRIC_COLUMNS},
+            "failure_stage": "run" if status == FAILED else None,
+            "harness_fingerprint": harness_fingerprint,
+        }
+        sets = ", ".join(f"{c} = ?" for c in cols)
+        with self._connect() as con:
+            con.execute(f"UPDATE jobs SET {sets} WHERE job_id = ?", [*cols.values(), job_id])
+
+    def set_harness_fingerprints(self, values: Mapping[str, str]) -> None:
+        """Record ``{job_id: harness fingerprint}`` for rows whose outcome does not depend on
+        the code that changed (e.g. a failure before any metric was computed)."""
+        with self._connect() as con:
+            con.executemany("UPDATE jobs SET harness_fingerprint = ? WHERE job_id = ?",
+                            [(v, j) for j, v in values.items()])
+
     def rows(
         self,
         status: str | None = None,
