@@ -96,7 +96,8 @@ def run(
     keep_stale: Annotated[bool, typer.Option(
         help="Keep stored rows made by another version of an estimator (or other weights of "
         "a learned one), on other simulated data, or by another version of the metric or "
-        "perturbation code instead of running those jobs again.")] = False,
+        "perturbation code instead of running those jobs again (or, for a metric change "
+        "alone, evaluating their trajectories again).")] = False,
     diverge_fraction: Annotated[float, typer.Option(
         help="Divergence: failed when ate_posyaw > max(F x path length, --diverge-floor).")]
     = 0.1,
