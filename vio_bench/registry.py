@@ -44,7 +44,8 @@ class Estimator(Protocol):
     another fingerprint (:mod:`vio_bench.runner.fingerprint`; default: ``version``), and
     ``check_params(params)``, raising :class:`~vio_bench.core.errors.ConfigError` for parameter
     values ``run`` would refuse: a sweep calls it with every job's parameters before any job
-    starts, so a typo fails the command instead of every job.
+    starts, so a typo fails the command instead of every job (values only, not files: a job
+    may run on another machine).
     """
 
     name: str

@@ -23,9 +23,8 @@ BAD = [
     ("gtsam-vio", {"window_keyframes": 1}, "window_keyframes must be >= 2"),
     ("gtsam-vio-calib", {"init": "bogus"}, "unknown mode 'bogus'"),
     ("vinet", {"threads": 0}, "'threads' must be >= 1"),
-    ("vnet", {"checkpoint": "no-such-file.pt"}, "checkpoint file missing: no-such-file.pt"),
+    ("vnet", {"init": "bogus"}, "unknown mode 'bogus'"),
     ("external", {"frame": "sideways"}, "'frame' = 'sideways'; expected one of"),
-    ("external", {"dir": "no-such-folder"}, "'dir' no-such-folder is not a folder"),
     ("external", {"nope": 1}, "unknown parameter 'nope'"),
 ]
 
@@ -45,6 +44,13 @@ def test_the_defaults_pass_and_come_back_merged(reg, name):
 def test_bad_values_are_refused(reg, name, params, message):
     with pytest.raises(ConfigError, match=message):
         reg.create(name).check_params(params)
+
+
+def test_files_are_left_to_the_jobs(reg):
+    # a remote cluster's workers may have the file where this machine has none
+    assert reg.create("vinet").check_params({"checkpoint": "elsewhere.pt"})["checkpoint"] == (
+        "elsewhere.pt")
+    assert reg.create("external").check_params({"dir": "elsewhere"})["dir"] == "elsewhere"
 
 
 def test_a_sweep_refuses_them_before_any_job_runs(tmp_path):

@@ -183,7 +183,8 @@ class External:
                 "anchor": "auto", "sequence_key": "", "seed": 0}
 
     def check_params(self, params: Mapping[str, Any]) -> dict[str, Any]:
-        """The defaults merged with ``params``, checked (a ``dir`` given must be a folder).
+        """The defaults merged with ``params``, checked. The ``dir`` folder is not looked at:
+        the jobs may run where the path means something else (a remote cluster).
 
         Raises:
             ConfigError: an unknown key or an invalid value.
@@ -194,9 +195,6 @@ class External:
             if p[key] not in allowed:
                 raise ConfigError(f"{self.name}: parameter '{key}' = {p[key]!r}; expected one "
                                   f"of {', '.join(allowed)}")
-        folder = str(p["dir"] or "")
-        if folder and not Path(folder).expanduser().is_dir():
-            raise ConfigError(f"external: 'dir' {folder} is not a folder")
         return p
 
     def fingerprint(self, params: Mapping[str, Any]) -> str:

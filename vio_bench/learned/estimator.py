@@ -131,7 +131,9 @@ class LearnedEstimator:
         return path
 
     def check_params(self, params: Mapping[str, Any]) -> dict[str, Any]:
-        """The defaults merged with ``params``, checked (a ``checkpoint`` given must exist).
+        """The defaults merged with ``params``, checked. Files are not looked at: the jobs may
+        run where the paths mean something else (a remote cluster); :meth:`run` says when the
+        checkpoint is missing.
 
         Raises:
             ConfigError: an unknown key or an invalid value.
@@ -140,8 +142,6 @@ class LearnedEstimator:
         if p["threads"] < 1:
             raise ConfigError(f"{self.name}: parameter 'threads' must be >= 1")
         check_init_mode(p["init"])
-        if p["checkpoint"]:
-            self.checkpoint_path(p)
         return p
 
     def fingerprint(self, params: Mapping[str, Any]) -> str:
