@@ -12,9 +12,10 @@ simulates a synthetic sequence. Fingerprints close that gap:
   code (:data:`vio_bench.metrics.METRICS_VERSION`, :data:`vio_bench.perturb.PERTURBATION_VERSION`),
   e.g. ``metrics.1+perturb.1``.
 
-Each row records both; a sweep reruns a stored job whose fingerprint differs from the current
-one (a *stale* row) instead of silently keeping it. An unknown fingerprint (none recorded, or
-none computable now) never makes a row stale.
+Each row records all three; a sweep reruns a stored job whose fingerprint differs from the
+current one (a *stale* row) instead of silently keeping it (a row stale only in the metric
+code is evaluated again from its trajectory: :mod:`vio_bench.runner.reevaluate`). An unknown
+fingerprint (none recorded, or none computable now) never makes a row stale.
 """
 
 from __future__ import annotations
