@@ -157,11 +157,13 @@ def test_rows_made_by_other_metric_or_perturbation_code_are_run_again(tmp_path, 
     assert (again.n_done, again.n_stale) == (2, 2)
     monkeypatch.setattr(vio_bench.metrics, "METRICS_VERSION", 2)
     assert sweep(keep_stale=True).n_skipped == 2
+    # the metric code alone changed: evaluated again from the trajectories, not run
+    # (tests/runner/test_runner_reevaluate.py)
     again = sweep()
-    assert (again.n_done, again.n_stale) == (2, 2)
+    assert (again.n_done, again.n_stale, again.n_reevaluated) == (0, 0, 2)
     assert sorted(r["harness_fingerprint"] for r in ResultsStore(res).rows()) == [
         "metrics.1+perturb.2", "metrics.1+perturb.2", "metrics.2", "metrics.2"]
-    assert len(doubles.markers(marks)) == 8
+    assert len(doubles.markers(marks)) == 6
 
 
 def test_a_version_2_store_gains_the_harness_column_and_keeps_its_rows(tmp_path):
