@@ -177,6 +177,73 @@ def test_pose_jacobian_matches_finite_differences(calib):
             np.testing.assert_allclose(num[3:], H[3:], atol=3e-3 if calib else 1e-5)
 
 
+@pytest.mark.parametrize("calib", [False, True])
+def test_cross_velocity_jacobian_matches_finite_differences(calib):
+    from vio_bench.baselines.ekf_weiss.nonholonomic import (
+        cross_basis_in_camera,
+        cross_velocity,
+        cross_velocity_jacobian,
+    )
+
+    rng = np.random.default_rng(1)
+    L = StateLayout(calib=calib)
+    x = random_state(rng, calib)
+    x.v_W = np.array([8.0, -3.0, 0.5])
+    B = cross_basis_in_camera(np.array([1.0, 0.0, 0.0]), T_I_C[:3, :3])
+    H = cross_velocity_jacobian(x, L, B)
+    eps = 1e-7
+    num = np.zeros_like(H)
+    for j in range(L.dim):
+        d = np.zeros(L.dim)
+        d[j] = eps
+        num[:, j] = (cross_velocity(retract(x, L, d), B) - cross_velocity(x, B)) / eps
+    np.testing.assert_allclose(num, H, atol=1e-5)
+    assert np.abs(H[:, L.TH]).max() > 1.0  # the attitude matters at speed
+    if calib:
+        assert np.abs(H[:, L.TH_IC]).max() > 1.0
+
+
+def test_cross_basis_spans_the_plane_across_the_forward_axis():
+    from vio_bench.baselines.ekf_weiss.nonholonomic import cross_basis_in_camera, orthogonal_basis
+
+    for axis in (np.array([1.0, 0, 0]), np.array([0, 0, -1.0]), np.array([0.3, -0.5, 0.8])):
+        B = orthogonal_basis(axis)
+        np.testing.assert_allclose(B @ B.T, np.eye(2), atol=1e-12)
+        np.testing.assert_allclose(B @ axis, 0.0, atol=1e-12)
+    # expressed in the camera frame: the IMU's forward axis maps to zero
+    B_C = cross_basis_in_camera(np.array([1.0, 0, 0]), T_I_C[:3, :3])
+    np.testing.assert_allclose(B_C @ T_I_C[:3, :3].T @ np.array([1.0, 0, 0]), 0.0, atol=1e-12)
+
+
+def _constrained_filter(v_I: np.ndarray, calib: bool = False) -> WeissEkf:
+    L = StateLayout(calib=calib)
+    R = exp3(np.array([0.02, -0.01, 0.7]))
+    x = NominalState(0, np.zeros(3), R @ v_I, R, np.zeros(3), np.zeros(3), T_I_C)
+    sig = [0.01] * 3 + [0.5] * 3 + [np.radians(1.0)] * 3 + [0.001] * 3 + [0.05] * 3
+    sig += [0.1] + [0.01] * 3 + [0.01] * 3 + ([0.01] * 3 + [0.01] * 3 + [0.01] if calib else [])
+    return WeissEkf(L, x, np.diag(np.square(sig)), ImuNoiseDiag.from_imu_noise(ImuNoise()),
+                    DriftNoise(), G)
+
+
+def test_motion_constraint_leaves_a_forward_motion_alone_and_removes_side_slip():
+    from vio_bench.baselines.ekf_weiss.nonholonomic import cross_basis_in_camera
+
+    B = cross_basis_in_camera(np.array([1.0, 0, 0]), T_I_C[:3, :3])
+    ekf = _constrained_filter(np.array([10.0, 0.0, 0.0]))
+    before = ekf.x.copy()
+    P_before = ekf.kf.P.copy()
+    ekf.update_cross_velocity(B, 0.1)
+    np.testing.assert_allclose(ekf.x.v_W, before.v_W, atol=1e-12)
+    np.testing.assert_allclose(ekf.x.R_W_I, before.R_W_I, atol=1e-12)
+    assert ekf.kf.P[ekf.layout.V, ekf.layout.V].trace() < P_before[ekf.layout.V,
+                                                                   ekf.layout.V].trace()
+    slip = _constrained_filter(np.array([10.0, 0.8, -0.4]))
+    for _ in range(5):
+        slip.update_cross_velocity(B, 0.05)
+    u = slip.x.R_W_I.T @ slip.x.v_W
+    assert np.abs(u[1:]).max() < 0.1 and u[0] == pytest.approx(10.0, abs=0.2)
+
+
 def test_propagation_transition_matches_finite_differences():
     rng = np.random.default_rng(1)
     motion = SinusoidMotion.default()
@@ -392,6 +459,12 @@ def test_params_are_documented_and_checked():
         EkfWeiss().run(None, {"no_such_param": 1})  # type: ignore[arg-type]
     with pytest.raises(ConfigError, match="vo_sigma_pos_rel"):
         EkfWeiss().run(None, {"vo_sigma_pos_rel": -0.1})  # type: ignore[arg-type]
+    with pytest.raises(ConfigError, match="motion_constraint.*auto, none, nonholonomic"):
+        EkfWeiss().run(None, {"motion_constraint": "car"})  # type: ignore[arg-type]
+    with pytest.raises(ConfigError, match="vehicle_forward_axis.*-x"):
+        EkfWeiss().run(None, {"vehicle_forward_axis": "forward"})  # type: ignore[arg-type]
+    with pytest.raises(ConfigError, match="nhc_sigma_mps"):
+        EkfWeiss().run(None, {"nhc_sigma_mps": 0})  # type: ignore[arg-type]
 
 
 def test_real_euroc_segment_gives_a_pose_per_frame(euroc_v101, caplog):
@@ -448,6 +521,25 @@ def test_fusion_beats_dead_reckoning_on_a_short_flight(flight):
     assert ex["n_vo_sessions"] >= 1 and ex["n_updates"] > 200
     assert ex["initial_state"]["source"] == "groundtruth"
     assert est.timing["vo"] > 0 and est.timing["filter"] > 0
+
+
+def test_motion_constraint_follows_the_platform(flight):
+    from vio_bench.core.types import VEHICLE_FORWARD_KEY
+
+    seq, est = flight
+    assert seq.vehicle_forward_axis() is None  # a MAV
+    assert est.extras["motion_constraint"] == "none"
+    short = seq.with_(imu=seq.imu.slice_time(None, int(seq.camera_t_imu_ns()[20])),
+                      camera=seq.camera.select(np.arange(len(seq.camera)) <= 20))
+    with pytest.raises(ConfigError, match="does not declare.*vehicle_forward_axis"):
+        EkfWeiss().run(short, {"motion_constraint": "nonholonomic"})
+    forced = EkfWeiss().run(short, {"motion_constraint": "nonholonomic",
+                                    "vehicle_forward_axis": "x"})
+    assert forced.extras["motion_constraint"] == "nonholonomic"
+    declared = short.with_(meta={**short.meta, VEHICLE_FORWARD_KEY: [1.0, 0.0, 0.0]})
+    assert EkfWeiss().run(declared, {}).extras["motion_constraint"] == "nonholonomic"
+    assert EkfWeiss().run(declared, {"motion_constraint": "none"}).extras[
+        "motion_constraint"] == "none"
 
 
 def test_poses_use_no_later_data(flight):
@@ -511,15 +603,15 @@ def test_euroc_like_test_split_meets_the_ate_target(test_split):
 
 @pytest.mark.slow
 def test_kitti_like_test_split_meets_the_kitti_target(test_split):
-    # measured 0.37 % (test-0) and 0.77 % (test-1)
+    # measured 0.33 % (test-0) and 0.29 % (test-1); 0.37 / 0.77 % without the motion constraint
     for seq in test_split["kitti-like"]:
         ekf = _ate(EkfWeiss, seq, "kitti_t_pct")
         assert ekf <= 3.0, (seq.id, ekf)
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason="target not met on test-0: 0.37 % against dead reckoning's 1.17 % "
-                   "(3.2x; test-1: 0.77 % against 4.54 %, 5.9x); the kitti-like IMU is "
+@pytest.mark.xfail(reason="target not met on test-0: 0.33 % against dead reckoning's 1.17 % "
+                   "(3.5x; test-1: 0.29 % against 4.54 %, 15x); the kitti-like IMU is "
                    "navigation grade, so 5x would need 0.23 % from a monocular VO",
                    strict=True)
 def test_kitti_like_test_split_beats_dead_reckoning_fivefold(test_split):
@@ -533,8 +625,9 @@ def test_kitti_like_test_split_beats_dead_reckoning_fivefold(test_split):
 @pytest.mark.slow
 def test_kitti_like_heading_stays_near_the_gyros(test_split):
     # the filter's heading should come from the gyro, not from the odometry's drifting
-    # rotation; measured 0.048 / 0.051 deg/100 m against dead reckoning's 0.057 / 0.029
-    # (with a fixed VO position sigma: 0.129 / 0.253)
+    # rotation; measured 0.056 / 0.050 deg/100 m against dead reckoning's 0.057 / 0.029
+    # (without the motion constraint 0.048 / 0.051; with a fixed VO position sigma too:
+    # 0.129 / 0.253)
     from vio_bench.baselines.imu_only import ImuOnly
 
     for seq in test_split["kitti-like"]:

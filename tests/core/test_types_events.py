@@ -77,6 +77,18 @@ def test_sequence_is_frozen_and_meta_read_only():
         seq.imu.gyro[0, 0] = 1.0
 
 
+def test_vehicle_forward_axis_is_read_from_meta_and_normalised():
+    from vio_bench.core import VEHICLE_FORWARD_KEY
+
+    seq = _sequence()
+    assert seq.vehicle_forward_axis() is None
+    car = seq.with_(meta={VEHICLE_FORWARD_KEY: [0.0, 2.0, 0.0]})
+    np.testing.assert_array_equal(car.vehicle_forward_axis(), [0.0, 1.0, 0.0])
+    for bad in ([0.0, 0.0, 0.0], [1.0, 0.0], "x", [np.nan, 1.0, 0.0]):
+        with pytest.raises(ValueError, match=VEHICLE_FORWARD_KEY):
+            seq.with_(meta={VEHICLE_FORWARD_KEY: bad}).vehicle_forward_axis()
+
+
 def test_calibration_rejects_non_rotation():
     with pytest.raises(ValueError, match="orthonormal"):
         Calibration(np.diag([1.0, 1.0, 2.0, 1.0]), PinholeCamera(4, 4, 1, 1, 1, 1))

@@ -184,6 +184,20 @@ def test_raw_imu_log(kdir, caplog):
     assert np.median(imu.accel[:, 2]) == pytest.approx(9.8, abs=0.3)
 
 
+def test_declared_forward_axis_matches_the_real_oxts_log(kdir, tmp_path):
+    """The readers declare the OXTS x axis the car's forward one (for motion constraints).
+    On the real 2011_10_03 log, in turns the specific force towards the car's left
+    (``z x forward``, z up) is speed times yaw rate: it must follow the yaw rate."""
+    drive, _, _ = make_raw_drive(tmp_path, calib_src=kdir / "raw_calib_2011_09_26")
+    forward = kitti.read_kitti_raw(drive).vehicle_forward_axis()
+    imu = kitti.read_kitti_imu(kdir / "raw_imu_2011_10_03/KittiEquivBiasedImu.txt")
+    assert np.median(imu.accel[:, 2]) > 9.0  # z is up
+    left = np.cross([0.0, 0.0, 1.0], forward)
+    r = np.corrcoef(imu.accel @ left, imu.gyro[:, 2])[0, 1]
+    assert r > 0.8, r  # measured 0.91 (the other axis: -0.03)
+    assert abs(np.corrcoef(imu.accel @ forward, imu.gyro[:, 2])[0, 1]) < 0.2
+
+
 def test_raw_imu_metadata(kdir):
     m = kitti.read_kitti_imu_metadata(kdir / "raw_imu_2011_10_03/KittiEquivBiasedImu_metadata.txt")
     assert np.array_equal(m.T_B_I, np.eye(4))
@@ -306,6 +320,7 @@ def test_raw_sync_drive_as_sequence(tmp_path, kdir):
     img = seq.camera.frame(1)
     assert img.shape == (375, 1242) and img[1, 0] == 50
     assert seq.meta["imu_dropped"] == 0 and seq.id == "kitti/2011_09_26_drive_0001_sync"
+    np.testing.assert_array_equal(seq.vehicle_forward_axis(), [1.0, 0.0, 0.0])
     ds = kitti.open_kitti_dataset(str(drive.parent))
     assert ds.sequence_names() == [drive.name]
     assert len(ds.load(drive.name).imu) == 12

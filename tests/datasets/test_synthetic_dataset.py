@@ -146,6 +146,19 @@ def test_meta_records_provenance(tmp_path, monkeypatch):
     assert custom.meta["split"] == "custom"
 
 
+def test_only_the_car_declares_a_forward_axis_and_drives_along_it(tmp_path, monkeypatch):
+    monkeypatch.setenv("VIO_BENCH_CACHE_DIR", str(tmp_path))
+    assert simulate("euroc-like", SEED, 3.0).vehicle_forward_axis() is None
+    car = simulate("kitti-like", SEED, 10.0)
+    forward = car.vehicle_forward_axis()
+    np.testing.assert_array_equal(forward, [1.0, 0.0, 0.0])
+    gt = car.groundtruth
+    v_I = np.einsum("nji,nj->ni", gt.trajectory.R, gt.v_W)  # R_W_I^T v_W
+    across = v_I - np.outer(v_I @ forward, forward)
+    assert np.median(v_I @ forward) > 4.0  # driving at 5-15 m/s
+    assert np.sqrt(np.mean(np.sum(across**2, axis=1))) < 0.1  # measured 0.02 m/s (60 s)
+
+
 def test_splits_have_disjoint_seeds():
     for preset in PRESETS:
         seeds = {}

@@ -14,6 +14,7 @@ from vio_bench.core.timeutil import NS_PER_S, associate, ns_to_sec, sec_to_ns
 from vio_bench.core.trajectory import Trajectory
 from vio_bench.core.types import (
     GRAVITY_W,
+    VEHICLE_FORWARD_KEY,
     Calibration,
     CameraStream,
     Estimate,
@@ -45,6 +46,7 @@ __all__ = [
     "PluginError",
     "Sequence",
     "Trajectory",
+    "VEHICLE_FORWARD_KEY",
     "VioBenchError",
     "associate",
     "event_stream",

@@ -19,6 +19,11 @@ from vio_bench.core.trajectory import Trajectory
 
 GRAVITY_W = np.array([0.0, 0.0, -9.81])
 
+#: ``Sequence.meta`` key of a wheeled ground vehicle's forward axis in the (nominal) IMU
+#: frame, a unit 3-vector; datasets set it only for such platforms (a car cannot move
+#: sideways or vertically in its own frame: the non-holonomic constraint).
+VEHICLE_FORWARD_KEY = "vehicle_forward_axis_imu"
+
 
 def _frozen_array(a: Any, dtype: Any, shape_tail: tuple[int, ...], name: str) -> np.ndarray:
     arr = np.array(a, dtype=dtype, copy=True)
@@ -291,7 +296,8 @@ class Sequence:
         camera: camera frames (camera clock).
         calib: the calibration handed to estimators (nominal; may differ from the truth).
         groundtruth: reference motion or ``None``.
-        meta: provenance (dataset, source files or simulator seed, perturbations applied).
+        meta: provenance (dataset, source files or simulator seed, perturbations applied),
+            and platform facts a dataset knows (:data:`VEHICLE_FORWARD_KEY`).
     """
 
     id: str
@@ -313,6 +319,29 @@ class Sequence:
         t0 = min(self.imu.t_ns[0], self.camera.t_ns[0])
         t1 = max(self.imu.t_ns[-1], self.camera.t_ns[-1])
         return float(t1 - t0) / 1e9
+
+    def vehicle_forward_axis(self) -> np.ndarray | None:
+        """The platform's forward axis in the nominal IMU frame, for a wheeled ground vehicle.
+
+        Returns:
+            The unit ``(3,)`` axis from ``meta[VEHICLE_FORWARD_KEY]``, or ``None`` when the
+            dataset does not declare the platform a ground vehicle.
+
+        Raises:
+            ValueError: a declared axis that is not a non-zero 3-vector.
+        """
+        axis = self.meta.get(VEHICLE_FORWARD_KEY)
+        if axis is None:
+            return None
+        try:
+            a = np.asarray(axis, dtype=float).reshape(-1)
+        except (TypeError, ValueError):
+            a = np.zeros(0)
+        n = float(np.linalg.norm(a)) if a.shape == (3,) else 0.0
+        if not np.isfinite(n) or n == 0.0:
+            raise ValueError(f"sequence {self.id}: meta['{VEHICLE_FORWARD_KEY}'] must be a "
+                             f"non-zero 3-vector, got {axis!r}")
+        return a / n
 
     def camera_t_imu_ns(self) -> np.ndarray:
         """Camera stamps in the IMU clock according to the calibration (``t - t_offset_ns``)."""

@@ -17,6 +17,7 @@ from vio_bench.core.errors import ConfigError, DataFormatError
 from vio_bench.core.timeutil import NS_PER_S
 from vio_bench.core.trajectory import Trajectory
 from vio_bench.core.types import (
+    VEHICLE_FORWARD_KEY,
     Calibration,
     CameraStream,
     GroundTruth,
@@ -184,6 +185,7 @@ def read_kitti_raw(
         "dataset": "kitti", "path": str(drive), "camera": camera,
         "groundtruth": str(drive / "oxts"), "groundtruth_source": "oxts",
         "missing_frames": missing, "imu_dropped": len(dropped),
+        VEHICLE_FORWARD_KEY: [1.0, 0.0, 0.0],  # the OXTS unit's x axis points forward
         **({"rectified_from": "radtan"} if rectify else {}),
     }
     return Sequence(f"kitti/{drive.name}", imu, stream, cal, oxts_groundtruth(t_imu, v), meta)

@@ -40,6 +40,7 @@ from vio_bench.baselines.common.output import PoseCollector
 from vio_bench.baselines.common.params import merge_params
 from vio_bench.baselines.ekf_weiss.filter import DriftNoise, HealthLimits, WeissEkf
 from vio_bench.baselines.ekf_weiss.lie import log3
+from vio_bench.baselines.ekf_weiss.nonholonomic import cross_basis_in_camera
 from vio_bench.baselines.ekf_weiss.propagation import ImuNoiseDiag
 from vio_bench.baselines.ekf_weiss.state import NominalState, StateLayout
 from vio_bench.baselines.vo_mono.params import build_vo, check_vo_params, vo_default_params
@@ -77,7 +78,14 @@ _FILTER_DEFAULTS: dict[str, Any] = {
     "max_att_sigma_deg": 45.0,
     "min_scale_ratio": 0.05,
     "vo_gyro_aided": False,
+    "motion_constraint": "auto",
+    "vehicle_forward_axis": "auto",
+    "nhc_sigma_mps": 0.1,
 }
+
+_MOTION_CONSTRAINTS = ("auto", "none", "nonholonomic")
+_AXES = {f"{sign}{name}": (1.0 if sign == "" else -1.0) * np.eye(3)[k]
+         for k, name in enumerate("xyz") for sign in ("", "-")}
 
 _CALIB_DEFAULTS: dict[str, Any] = {
     "calib_sigma_rot_deg": 10.0,
@@ -87,6 +95,7 @@ _CALIB_DEFAULTS: dict[str, Any] = {
     "calib_trans_rw_m": 0.0,
     "calib_td_rw_ms": 0.0,
     "init_sigma_gyro_bias": 0.0003,
+    "nhc_sigma_mps": 0.4,
 }
 
 
@@ -94,7 +103,7 @@ class EkfWeiss:
     """Loosely coupled VO + IMU error-state EKF with the visual scale as a state."""
 
     name = "ekf-weiss"
-    version = "1.3.0"
+    version = "1.4.0"
     calibrates = False
 
     def default_params(self) -> dict[str, Any]:
@@ -139,6 +148,20 @@ class EkfWeiss:
               scale collapse (scale below this fraction, or above its inverse, of the value
               the session was anchored with).
             - ``vo_gyro_aided`` (False): seed the tracker with the filter's camera rotation.
+            - ``motion_constraint`` (``"auto"``): ``"nonholonomic"`` fuses, once per frame,
+              a wheeled vehicle's constraint that its IMU velocity has no component across
+              the forward axis (:mod:`~vio_bench.baselines.ekf_weiss.nonholonomic`);
+              ``"auto"`` does so when the dataset declares the platform a ground vehicle
+              (``kitti-like``, KITTI; :meth:`~vio_bench.core.types.Sequence.vehicle_forward_axis`),
+              ``"none"`` never. ``vehicle_forward_axis`` (``"auto"``: the declared one):
+              ``x``, ``-x``, ``y``, ``-y``, ``z`` or ``-z`` of the IMU frame.
+              ``nhc_sigma_mps`` (0.1; ``ekf-weiss-calib`` 0.4): the constraint's noise per
+              component, m/s, chosen on the ``kitti-like`` validation sequences (0.05 /
+              0.1 / 0.2 / 0.4: mean KITTI error 0.35 / 0.25 / 0.27 / 0.34 %, 0.59 %
+              without; ``ekf-weiss-calib`` at 0.05 / 0.1 / 0.2 / 0.4 / 0.8: 0.93 / 0.82 /
+              0.69 / 0.60 / 0.64 %, 0.77 % without: a tight constraint also pulls its
+              extrinsic rotation and time offset). It has to cover side slip and, in
+              turns, the lever arm from the rear axle (``omega x r``).
             - ``vo_*``, ``frontend_*``: odometry and tracker tuning (as in ``vo-mono``).
             - ``ekf-weiss-calib`` only: ``calib_sigma_rot_deg`` (10), ``calib_sigma_trans_m``
               (0.05), ``calib_sigma_td_ms`` (50): prior sigmas of the extrinsic rotation,
@@ -164,6 +187,16 @@ class EkfWeiss:
         for key in ("vo_sigma_pos_m", "vo_sigma_rot_deg", "gate_chi2", "imu_noise_scale"):
             if not p[key] > 0:
                 raise ConfigError(f"{self.name}: parameter '{key}' must be > 0, got {p[key]}")
+        if p["motion_constraint"] not in _MOTION_CONSTRAINTS:
+            raise ConfigError(f"{self.name}: parameter 'motion_constraint' must be one of "
+                              f"{', '.join(_MOTION_CONSTRAINTS)}, got {p['motion_constraint']!r}")
+        if p["vehicle_forward_axis"] != "auto" and p["vehicle_forward_axis"] not in _AXES:
+            raise ConfigError(f"{self.name}: parameter 'vehicle_forward_axis' must be 'auto' or "
+                              f"an IMU axis ({', '.join(_AXES)}), got "
+                              f"{p['vehicle_forward_axis']!r}")
+        if not p["nhc_sigma_mps"] > 0:
+            raise ConfigError(f"{self.name}: parameter 'nhc_sigma_mps' must be > 0, got "
+                              f"{p['nhc_sigma_mps']}")
         if not p["vo_sigma_pos_rel"] >= 0:
             got = p["vo_sigma_pos_rel"]
             raise ConfigError(f"{self.name}: parameter 'vo_sigma_pos_rel' must be >= 0, got {got}")
@@ -199,8 +232,31 @@ class EkfWeissCalib(EkfWeiss):
     """``ekf-weiss`` that also estimates the camera-IMU extrinsic and time offset online."""
 
     name = "ekf-weiss-calib"
-    version = "1.2.0"
+    version = "1.3.0"
     calibrates = True
+
+
+def _constraint_basis(seq: Sequence, p: Mapping[str, Any], T_I_C: np.ndarray
+                      ) -> np.ndarray | None:
+    """The non-holonomic constraint's basis in the camera frame, or ``None`` when it is off.
+
+    Raises:
+        ConfigError: ``motion_constraint="nonholonomic"`` with no forward axis declared by
+            the dataset or given as ``vehicle_forward_axis``.
+    """
+    declared = seq.vehicle_forward_axis()
+    mode = p["motion_constraint"]
+    if mode == "none" or (mode == "auto" and declared is None):
+        return None
+    if p["vehicle_forward_axis"] != "auto":
+        forward = _AXES[p["vehicle_forward_axis"]]
+    elif declared is not None:
+        forward = declared
+    else:
+        raise ConfigError(f"{seq.id}: motion_constraint='nonholonomic' needs the vehicle's "
+                          "forward axis, which this dataset does not declare: pass "
+                          "vehicle_forward_axis (x, -x, y, -y, z or -z of the IMU frame)")
+    return cross_basis_in_camera(forward, T_I_C[:3, :3])
 
 
 class _Run:
@@ -214,6 +270,7 @@ class _Run:
         self.T_I_C_nom = np.asarray(seq.calib.T_I_C)
         self.ekf = self._make_filter()
         self.vo = build_vo(seq, p)
+        self.nhc_basis = _constraint_basis(seq, p, self.T_I_C_nom)
         self.history: dict[int, np.ndarray] = {}  # frame index -> estimated T_W_C
         self.session = -1
         self.anchored = False
@@ -291,6 +348,8 @@ class _Run:
                 continue
             tic = time.perf_counter()
             ekf.propagate_to(ev.t_ns)
+            if self.nhc_basis is not None:
+                ekf.update_cross_velocity(self.nhc_basis, self.p["nhc_sigma_mps"])
             T_W_C_pred = ekf.x.T_W_C()
             self.timing["filter"] += time.perf_counter() - tic
             hint = None
@@ -396,6 +455,7 @@ class _Run:
             "n_rejected": int(ekf.n_rejected),
             "n_reanchors": int(self.n_reanchors),
             "n_frames_without_vo": int(self.n_no_vo),
+            "motion_constraint": "none" if self.nhc_basis is None else "nonholonomic",
             "final_bias_gyro": [float(v) for v in x.bg],
             "final_bias_accel": [float(v) for v in x.ba],
         }

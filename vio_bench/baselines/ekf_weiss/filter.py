@@ -11,7 +11,8 @@ update.
 The visual frame's states are managed by three operations: :meth:`WeissEkf.set_scale`
 (a new odometry session), :meth:`WeissEkf.anchor_at_pose` (the frame becomes a clone of the
 current camera pose, so later poses measure the motion since) and :meth:`WeissEkf.add_drift`
-(one step of odometry drift).
+(one step of odometry drift). :meth:`WeissEkf.update_cross_velocity` fuses a ground
+vehicle's non-holonomic constraint (:mod:`~vio_bench.baselines.ekf_weiss.nonholonomic`).
 
 filterpy is imported when a filter is made, not with this module (it loads scipy.stats).
 """
@@ -24,6 +25,7 @@ import numpy as np
 
 from vio_bench.baselines.ekf_weiss.lie import exp3, orthonormalize, skew
 from vio_bench.baselines.ekf_weiss.measurement import pose_jacobian, pose_residual
+from vio_bench.baselines.ekf_weiss.nonholonomic import cross_velocity, cross_velocity_jacobian
 from vio_bench.baselines.ekf_weiss.propagation import ImuNoiseDiag, propagate_interval
 from vio_bench.baselines.ekf_weiss.state import NominalState, StateLayout
 from vio_bench.core.errors import EstimatorFailure
@@ -240,6 +242,22 @@ class WeissEkf:
         self._inject(self.kf.x[:, 0])
         self.n_updates += 1
         return True, d2
+
+    def update_cross_velocity(self, B_C: np.ndarray, sigma_mps: float) -> None:
+        """Fuse the non-holonomic constraint: no velocity across the vehicle's forward axis.
+
+        Args:
+            B_C: ``(2, 3)`` constraint basis in the camera frame
+                (:func:`~vio_bench.baselines.ekf_weiss.nonholonomic.cross_basis_in_camera`).
+            sigma_mps: noise of each component, m/s.
+        """
+        r = -cross_velocity(self.x, B_C)
+        H = cross_velocity_jacobian(self.x, self.layout, B_C)
+        if not np.all(np.isfinite(r)):
+            raise EstimatorFailure("numerical failure: NaN or inf in the filter state "
+                                   "(velocity before the motion constraint)")
+        self.kf.update(r.reshape(2, 1), R=np.eye(2) * sigma_mps**2, H=H)
+        self._inject(self.kf.x[:, 0])
 
     def _inject(self, dx: np.ndarray) -> None:
         """Fold the error estimate into the nominal state, zero it, reset the covariance."""

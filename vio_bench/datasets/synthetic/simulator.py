@@ -23,7 +23,13 @@ import numpy as np
 from vio_bench.core import se3, so3
 from vio_bench.core.errors import ConfigError
 from vio_bench.core.trajectory import Trajectory
-from vio_bench.core.types import CameraStream, GroundTruth, ImuSeries, Sequence
+from vio_bench.core.types import (
+    VEHICLE_FORWARD_KEY,
+    CameraStream,
+    GroundTruth,
+    ImuSeries,
+    Sequence,
+)
 from vio_bench.datasets.synthetic import cache, frame_cache
 from vio_bench.datasets.synthetic.frames import RenderedFrames, frames_of, preset_world
 from vio_bench.datasets.synthetic.imu import SensorTruth, ideal_imu, imu_errors, measure
@@ -208,6 +214,8 @@ def simulate(
         "format_version": cache.FORMAT_VERSION,
         "world": {"kind": p.world, "seed": seed},
     }
+    if p.world == "street":  # a car: its driving frame's x axis is forward
+        meta[VEHICLE_FORWARD_KEY] = (p.R_F_I.T @ np.array([1.0, 0.0, 0.0])).tolist()
     return Sequence(seq_id, imu, camera, calib, gt, meta)
 
 
