@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import csv
 import json
+import platform
 import re
 from html.parser import HTMLParser
 
+import numpy
 import pytest
 
 from vio_bench.core.errors import ConfigError
@@ -101,6 +103,8 @@ def test_readme_links_exist_and_mirror_the_page(made):
     assert md.count("![") == 4
     assert md.count("> **Not available:**") == 3
     assert "| raiser | FAILS (1/1 failed) |" in md
+    # the libraries behind the numbers, as the rows recorded them
+    assert f"numpy {numpy.__version__}" in md and f"python {platform.python_version()}" in md
 
 
 def test_traceability_lists_every_job_of_every_cell(made, tiny_results):

@@ -273,6 +273,11 @@ def _store_facts(rows: list[dict[str, Any]]) -> list[list[str]]:
     status = Counter(r["status"] for r in rows)
     versions = sorted({(r.get("versions") or {}).get("vio-bench", "") for r in rows} - {""})
     revs = sorted({r.get("git_rev") or "" for r in rows} - {""})
+    libraries: dict[str, set[str]] = {}
+    for r in rows:
+        for name, v in (r.get("versions") or {}).items():
+            if name != "vio-bench":
+                libraries.setdefault(name, set()).add(str(v))
 
     def names(key: str) -> str:
         return ", ".join(sorted({str(r[key]) for r in rows})) or "—"
@@ -286,6 +291,8 @@ def _store_facts(rows: list[dict[str, Any]]) -> list[list[str]]:
         ["seeds", names("seed")],
         ["vio-bench versions", ", ".join(versions) or "—"],
         ["git revisions", ", ".join(r[:12] for r in revs) or "—"],
+        ["libraries (in the rows)", "; ".join(
+            f"{name} {', '.join(sorted(v))}" for name, v in sorted(libraries.items())) or "—"],
     ]
 
 
