@@ -113,3 +113,14 @@ def test_other_schema_versions_are_refused(tmp_path):
         con.execute("PRAGMA user_version=99")
     with pytest.raises(ConfigError, match="schema version 99"):
         ResultsStore(path)
+
+
+def test_library_versions_come_from_the_distribution_when_the_module_has_none():
+    from importlib import metadata
+
+    import gtsam
+
+    from vio_bench.runner.child import package_versions
+
+    want = getattr(gtsam, "__version__", "") or metadata.version("gtsam")  # 4.3 has none
+    assert package_versions()["gtsam"] == want != "unknown"

@@ -133,6 +133,17 @@ _LIBRARIES = (
 )
 
 
+def _distribution_version(name: str) -> str:
+    """The installed version of distribution ``name`` (for modules without ``__version__``,
+    such as gtsam's), or ``"unknown"``."""
+    from importlib import metadata
+
+    try:
+        return metadata.version(name)
+    except metadata.PackageNotFoundError:
+        return "unknown"
+
+
 def package_versions(estimator: object | None = None) -> dict[str, str]:
     """Versions of vio-bench, Python, the numeric libraries loaded and the estimator's
     distribution (when it comes from another package)."""
@@ -144,7 +155,7 @@ def package_versions(estimator: object | None = None) -> dict[str, str]:
     for module, name in _LIBRARIES:
         mod = sys.modules.get(module)
         if mod is not None:
-            out[name] = str(getattr(mod, "__version__", "unknown"))
+            out[name] = str(getattr(mod, "__version__", "") or _distribution_version(name))
     if estimator is not None:
         top = type(estimator).__module__.split(".")[0]
         if top != "vio_bench":
