@@ -80,6 +80,19 @@ def test_euroc_export_reads_back_losslessly(exported, expected):
         np.testing.assert_array_equal(getattr(gt, name), getattr(ref, name))
 
 
+def test_a_car_stays_a_car_through_the_export(exported, tmp_path, caplog):
+    car = "synthetic:kitti-like/test,duration=2,resolution=124x38/test-0"
+    out = export_sequence(car, tmp_path / "car")
+    back = read_euroc(out)
+    np.testing.assert_array_equal(back.vehicle_forward_axis(),
+                                  load_sequence(car).vehicle_forward_axis())
+    assert read_euroc(exported).vehicle_forward_axis() is None  # a MAV stays one
+    (out / META_FILE).write_text("{broken")
+    with caplog.at_level("WARNING"):
+        assert read_euroc(out).vehicle_forward_axis() is None
+    assert "ignoring the export sidecar" in caplog.text and "not JSON" in caplog.text
+
+
 def test_exported_folder_passes_the_linter(exported):
     findings = check_sequence_folder(exported)
     errors = [f for f in findings if f.severity == "error"]

@@ -18,11 +18,12 @@ Sensor files: :mod:`~vio_bench.datasets.asl_sensors`; images:
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 from typing import Any
 
 from vio_bench.core import se3
-from vio_bench.core.types import Calibration, ImuSeries, Sequence
+from vio_bench.core.types import VEHICLE_FORWARD_KEY, Calibration, ImuSeries, Sequence
 from vio_bench.datasets.asl_groundtruth import load_groundtruth
 from vio_bench.datasets.asl_images import read_camera_stream
 from vio_bench.datasets.asl_sensors import (
@@ -34,6 +35,8 @@ from vio_bench.datasets.asl_sensors import (
     so3_clean,
 )
 from vio_bench.datasets.textio import Column, read_table, require_dir, require_file
+
+log = logging.getLogger(__name__)
 
 IMU_COLUMNS = (
     Column("timestamp", "int"),
@@ -141,4 +144,23 @@ def read_asl(
         meta["groundtruth_searched"] = looked
     if cam_info.rectify is not None:
         meta["rectified_from"] = cam_info.rectify.model
+    meta.update(_exported_platform(seq_dir))
     return Sequence(f"{dataset}/{seq_dir.name}", imu_series, stream, calib, gt, meta)
+
+
+def _exported_platform(seq_dir: Path) -> dict[str, Any]:
+    """The platform declaration of a folder written by ``vio-bench data export`` (its
+    sidecar keeps the source's meta; the ASL files have no field for it), else nothing.
+    An unreadable sidecar is reported and ignored: the sensor data do not depend on it."""
+    from vio_bench.core.errors import DataFormatError
+    from vio_bench.datasets.export import META_FILE, read_export_meta
+
+    if not (seq_dir / META_FILE).is_file():
+        return {}
+    try:
+        source_meta = read_export_meta(seq_dir).get("source_meta") or {}
+    except DataFormatError as exc:
+        log.warning("ignoring the export sidecar: %s", exc)
+        return {}
+    axis = source_meta.get(VEHICLE_FORWARD_KEY) if isinstance(source_meta, dict) else None
+    return {} if axis is None else {VEHICLE_FORWARD_KEY: axis}

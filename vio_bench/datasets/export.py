@@ -17,7 +17,8 @@ Formats:
     The ASL layout of :func:`~vio_bench.datasets.asl_write.write_euroc`: ``mav0/imu0``,
     ``mav0/cam0`` (PNG images named by stamp), ``sensor.yaml`` files with the nominal
     calibration, and ground truth ``T_W_I`` in ``mav0/state_groundtruth_estimate0``.
-    :func:`~vio_bench.datasets.asl_read.read_euroc` reads it back losslessly.
+    :func:`~vio_bench.datasets.asl_read.read_euroc` reads it back losslessly (a ground
+    vehicle's forward axis, which the ASL files cannot hold, from the sidecar).
 ``tum``
     Trajectory and inertial data only, no images: ``groundtruth.tum`` (TUM trajectory
     ``t[s] x y z qx qy qz qw`` of ``T_W_I``, IMU clock, nine-decimal stamps), ``imu.csv``
