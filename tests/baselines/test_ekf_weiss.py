@@ -603,18 +603,17 @@ def test_euroc_like_test_split_meets_the_ate_target(test_split):
 
 @pytest.mark.slow
 def test_kitti_like_test_split_meets_the_kitti_target(test_split):
-    # measured 0.33 % (test-0) and 0.29 % (test-1); 0.37 / 0.77 % without the motion constraint
+    # measured 0.16 % (test-0) and 0.22 % (test-1); 0.33 / 0.29 % without the ground height,
+    # 0.37 / 0.81 % without the motion constraint as well
     for seq in test_split["kitti-like"]:
         ekf = _ate(EkfWeiss, seq, "kitti_t_pct")
         assert ekf <= 3.0, (seq.id, ekf)
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason="target not met on test-0: 0.33 % against dead reckoning's 1.17 % "
-                   "(3.5x; test-1: 0.29 % against 4.54 %, 15x); the kitti-like IMU is "
-                   "navigation grade, so 5x would need 0.23 % from a monocular VO",
-                   strict=True)
 def test_kitti_like_test_split_beats_dead_reckoning_fivefold(test_split):
+    # measured 0.16 % against dead reckoning's 1.17 % (7.1x) and 0.22 % against 4.54 % (20x);
+    # without the ground height 3.5x on test-0
     from vio_bench.baselines.imu_only import ImuOnly
 
     for seq in test_split["kitti-like"]:
@@ -625,7 +624,8 @@ def test_kitti_like_test_split_beats_dead_reckoning_fivefold(test_split):
 @pytest.mark.slow
 def test_kitti_like_heading_stays_near_the_gyros(test_split):
     # the filter's heading should come from the gyro, not from the odometry's drifting
-    # rotation; measured 0.056 / 0.050 deg/100 m against dead reckoning's 0.057 / 0.029
+    # rotation; measured 0.052 / 0.058 deg/100 m against dead reckoning's 0.057 / 0.0295
+    # (0.056 / 0.050 without the ground height, whose Jacobian reaches the attitude)
     # (without the motion constraint 0.048 / 0.051; with a fixed VO position sigma too:
     # 0.129 / 0.253)
     from vio_bench.baselines.imu_only import ImuOnly

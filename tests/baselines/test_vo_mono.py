@@ -153,6 +153,30 @@ def test_a_session_starts_in_the_first_keyframe_s_frame(flight):
     assert np.degrees(np.arccos(min(cos, 1.0))) < 15.0
 
 
+def test_each_pose_comes_with_its_map_points_in_the_camera_frame(flight):
+    from vio_bench.baselines.vo_mono import build_vo, vo_default_params
+
+    seq = flight
+    vo = build_vo(seq, vo_default_params())
+    n_checked = 0
+    for k in range(80):
+        out = vo.process(seq.camera.frame(k), int(seq.camera.t_ns[k]), k)
+        if out.T_V_C is None:
+            assert out.points_C.shape == (0, 3)
+            continue
+        P = out.points_C
+        assert len(P) >= 15 and np.all(P[:, 2] > 0)  # in front of this camera
+        if out.event == "init":
+            continue
+        # mapped back through the pose they are the odometry's map points
+        X_V = P @ out.T_V_C[:3, :3].T + out.T_V_C[:3, 3]
+        stored = np.stack(list(vo._map.points.values()))
+        gap = np.min(np.linalg.norm(X_V[:, None, :] - stored[None, :, :], axis=2), axis=1)
+        np.testing.assert_allclose(gap, 0.0, atol=1e-9)
+        n_checked += 1
+    assert n_checked > 30
+
+
 def test_vo_mono_follows_a_short_flight(flight):
     from vio_bench.metrics import evaluate
 

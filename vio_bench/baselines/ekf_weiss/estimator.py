@@ -16,8 +16,11 @@ IMU-propagated estimate of that baseline, and anchors the visual frame at the fi
 become a clone of the current camera pose). Monocular odometry drifts in scale and frame, so
 the frame is re-anchored every ``reanchor_interval_s`` and its states are widened by one
 step of drift at every VO keyframe (the map, hence the drift, changes only there); in
-between, poses are fused as measurements relative to the last anchor. No ground truth is
-used after the initial state.
+between, poses are fused as measurements relative to the last anchor. On a declared ground
+vehicle two more measurements come in once per frame: its non-holonomic constraint
+(:mod:`~vio_bench.baselines.ekf_weiss.nonholonomic`) and the camera's height above the road
+(:mod:`~vio_bench.baselines.ekf_weiss.ground`). No ground truth is used after the initial
+state.
 
 Reported poses: one per frame at the frame time (IMU clock), the posterior after that frame's
 update, so no pose uses later data. They are of the *nominal* body frame, the one the
@@ -39,6 +42,7 @@ from vio_bench.baselines.common.initial import DEFAULT_INIT, check_init_mode, in
 from vio_bench.baselines.common.output import PoseCollector
 from vio_bench.baselines.common.params import merge_params
 from vio_bench.baselines.ekf_weiss.filter import DriftNoise, HealthLimits, WeissEkf
+from vio_bench.baselines.ekf_weiss.ground import ground_distance, up_in_camera
 from vio_bench.baselines.ekf_weiss.lie import log3
 from vio_bench.baselines.ekf_weiss.nonholonomic import cross_basis_in_camera
 from vio_bench.baselines.ekf_weiss.propagation import ImuNoiseDiag
@@ -81,9 +85,16 @@ _FILTER_DEFAULTS: dict[str, Any] = {
     "motion_constraint": "auto",
     "vehicle_forward_axis": "auto",
     "nhc_sigma_mps": 0.1,
+    "ground_height": "auto",
+    "ground_sigma_rel": 0.2,
+    "ground_height_rw_m": 0.001,
+    "ground_gate_chi2": 9.0,
+    "ground_min_points": 5,
+    "ground_inlier_rel": 0.03,
 }
 
 _MOTION_CONSTRAINTS = ("auto", "none", "nonholonomic")
+_GROUND_MODES = ("auto", "none", "estimated")
 _AXES = {f"{sign}{name}": (1.0 if sign == "" else -1.0) * np.eye(3)[k]
          for k, name in enumerate("xyz") for sign in ("", "-")}
 
@@ -103,7 +114,7 @@ class EkfWeiss:
     """Loosely coupled VO + IMU error-state EKF with the visual scale as a state."""
 
     name = "ekf-weiss"
-    version = "1.4.0"
+    version = "1.5.0"
     calibrates = False
 
     def default_params(self) -> dict[str, Any]:
@@ -162,6 +173,21 @@ class EkfWeiss:
               0.69 / 0.60 / 0.64 %, 0.77 % without: a tight constraint also pulls its
               extrinsic rotation and time offset). It has to cover side slip and, in
               turns, the lever arm from the rear axle (``omega x r``).
+            - ``ground_height`` (``"auto"``): ``"estimated"`` fuses, once per frame, the
+              camera's distance above the road points the odometry located the frame with,
+              as ``lambda`` times the camera's height above the ground, a state that starts
+              unknown (:mod:`~vio_bench.baselines.ekf_weiss.ground`): a scale memory for a
+              vehicle on flat ground. ``"auto"`` does so for a declared ground vehicle (as
+              ``motion_constraint``), ``"none"`` never. ``ground_sigma_rel`` (0.2):
+              noise of each distance as a fraction of it, chosen on the ``kitti-like``
+              validation sequences (0.03 / 0.1 / 0.2 / 0.4: mean KITTI error 0.249 / 0.243 /
+              0.237 / 0.240 %, 0.254 % without; ``ekf-weiss-calib`` at 0.1 / 0.2 / 0.4:
+              0.39 / 0.37 / 0.38 %, 0.60 % without); it is far above a single
+              distance's scatter (about 1.5 %) because consecutive frames share their road
+              points. ``ground_height_rw_m`` (0.001 m/sqrt(s)): random walk of the height
+              (load, suspension); ``ground_gate_chi2`` (9): a distance whose squared
+              Mahalanobis distance exceeds this is skipped; ``ground_min_points`` (5),
+              ``ground_inlier_rel`` (0.03): the road cluster's size and width.
             - ``vo_*``, ``frontend_*``: odometry and tracker tuning (as in ``vo-mono``).
             - ``ekf-weiss-calib`` only: ``calib_sigma_rot_deg`` (10), ``calib_sigma_trans_m``
               (0.05), ``calib_sigma_td_ms`` (50): prior sigmas of the extrinsic rotation,
@@ -197,6 +223,18 @@ class EkfWeiss:
         if not p["nhc_sigma_mps"] > 0:
             raise ConfigError(f"{self.name}: parameter 'nhc_sigma_mps' must be > 0, got "
                               f"{p['nhc_sigma_mps']}")
+        if p["ground_height"] not in _GROUND_MODES:
+            raise ConfigError(f"{self.name}: parameter 'ground_height' must be one of "
+                              f"{', '.join(_GROUND_MODES)}, got {p['ground_height']!r}")
+        for key in ("ground_sigma_rel", "ground_gate_chi2", "ground_inlier_rel"):
+            if not p[key] > 0:
+                raise ConfigError(f"{self.name}: parameter '{key}' must be > 0, got {p[key]}")
+        if not p["ground_height_rw_m"] >= 0:
+            raise ConfigError(f"{self.name}: parameter 'ground_height_rw_m' must be >= 0, got "
+                              f"{p['ground_height_rw_m']}")
+        if not (isinstance(p["ground_min_points"], int) and p["ground_min_points"] >= 3):
+            raise ConfigError(f"{self.name}: parameter 'ground_min_points' must be an integer "
+                              f">= 3, got {p['ground_min_points']!r}")
         if not p["vo_sigma_pos_rel"] >= 0:
             got = p["vo_sigma_pos_rel"]
             raise ConfigError(f"{self.name}: parameter 'vo_sigma_pos_rel' must be >= 0, got {got}")
@@ -214,7 +252,10 @@ class EkfWeiss:
         Returns:
             ``T_W_I`` at every frame from the start frame (IMU clock). Extras:
             ``initial_state``, ``scale`` (final, VO units per metre), ``n_vo_sessions``,
-            ``n_updates``, ``n_rejected``, ``n_reanchors``, ``n_frames_without_vo``; with
+            ``n_updates``, ``n_rejected``, ``n_reanchors``, ``n_frames_without_vo``,
+            ``motion_constraint``, ``ground_height`` (``"estimated"`` or ``"none"``; when
+            estimated also ``ground_height_est_m``, ``n_ground_updates``,
+            ``n_ground_rejected``); with
             calibration also ``calib_rot_change_deg``, ``calib_trans_change_m``,
             ``t_offset_est_ms`` (camera minus IMU clock, the calibration's convention),
             ``calib_rot_est_q_xyzw``, ``calib_trans_est_m``. Timing (s): ``image_load``, ``vo``
@@ -232,7 +273,7 @@ class EkfWeissCalib(EkfWeiss):
     """``ekf-weiss`` that also estimates the camera-IMU extrinsic and time offset online."""
 
     name = "ekf-weiss-calib"
-    version = "1.3.0"
+    version = "1.4.0"
     calibrates = True
 
 
@@ -266,11 +307,15 @@ class _Run:
         """``p``: parameters checked by :meth:`EkfWeiss.check_params`."""
         self.est, self.seq, self.p = est, seq, p
         self.init = initialise(seq, p["init"])
-        self.layout = StateLayout(calib=est.calibrates)
+        self.ground = p["ground_height"] == "estimated" or (
+            p["ground_height"] == "auto" and seq.vehicle_forward_axis() is not None
+        )
+        self.layout = StateLayout(calib=est.calibrates, ground=self.ground)
         self.T_I_C_nom = np.asarray(seq.calib.T_I_C)
         self.ekf = self._make_filter()
         self.vo = build_vo(seq, p)
         self.nhc_basis = _constraint_basis(seq, p, self.T_I_C_nom)
+        self.n_ground = self.n_ground_rejected = 0
         self.history: dict[int, np.ndarray] = {}  # frame index -> estimated T_W_C
         self.session = -1
         self.anchored = False
@@ -303,7 +348,8 @@ class _Run:
         block(L.LAM, 1.0)
         block(L.TH_VW, 1.0)
         block(L.P_VW, 1.0)
-        drift = DriftNoise(p["scale_rw_rel"], np.radians(p["vw_rot_rw_deg"]), p["vw_pos_rw_m"])
+        drift = DriftNoise(p["scale_rw_rel"], np.radians(p["vw_rot_rw_deg"]), p["vw_pos_rw_m"],
+                           ground_h=p["ground_height_rw_m"])
         if L.calib:
             s_rot = np.radians(p["calib_sigma_rot_deg"])
             s_tr = p["calib_sigma_trans_m"]
@@ -323,7 +369,7 @@ class _Run:
             drift = DriftNoise(
                 drift.scale_rel, drift.vw_rot, drift.vw_pos,
                 np.radians(p["calib_rot_rw_deg"]), p["calib_trans_rw_m"],
-                p["calib_td_rw_ms"] * 1e-3,
+                p["calib_td_rw_ms"] * 1e-3, drift.ground_h,
             )
         limits = HealthLimits(p["max_pos_sigma_m"], p["max_vel_sigma_mps"],
                               np.radians(p["max_att_sigma_deg"]), p["min_scale_ratio"])
@@ -366,6 +412,8 @@ class _Run:
                 self.n_no_vo += 1
             else:
                 self._fuse(res, ev.t_ns)
+                if self.ground and self.anchored and res.session == self.session:
+                    self._fuse_ground(res.points_C)
             ekf.check_health()
             T_W_C = ekf.x.T_W_C()
             self.history[ev.index] = T_W_C
@@ -422,6 +470,20 @@ class _Run:
             log.debug("visual frame restarted after %d rejected poses",
                       p["max_consecutive_rejects"])
 
+    def _fuse_ground(self, points_C: np.ndarray) -> None:
+        """Fuse the camera's distance above the road points the frame was located with."""
+        p, ekf = self.p, self.ekf
+        up = up_in_camera(ekf.x.T_W_C()[:3, :3], self.seq.calib.gravity_W)
+        fit = ground_distance(points_C, up, p["ground_min_points"], p["ground_inlier_rel"])
+        if fit is None:
+            return
+        if ekf.x.h <= 0.0:
+            ekf.init_ground(fit.distance, p["ground_sigma_rel"])
+        elif ekf.update_ground(fit, p["ground_sigma_rel"], p["ground_gate_chi2"]):
+            self.n_ground += 1
+        else:
+            self.n_ground_rejected += 1
+
     def _anchored_at(self, t_ns: int) -> None:
         self.anchored = True
         self.anchor_t_ns = int(t_ns)
@@ -456,6 +518,7 @@ class _Run:
             "n_reanchors": int(self.n_reanchors),
             "n_frames_without_vo": int(self.n_no_vo),
             "motion_constraint": "none" if self.nhc_basis is None else "nonholonomic",
+            "ground_height": "estimated" if self.ground else "none",
             "final_bias_gyro": [float(v) for v in x.bg],
             "final_bias_accel": [float(v) for v in x.ba],
         }
@@ -470,4 +533,8 @@ class _Run:
             extras["t_offset_est_ms"] = float(self.seq.calib.t_offset_ns * 1e-6 + x.t_d * 1e3)
             extras["calib_rot_est_q_xyzw"] = [float(v) for v in so3.matrix_to_quat(x.R_I_C)]
             extras["calib_trans_est_m"] = [float(v) for v in x.p_I_C]
+        if self.ground:
+            extras["ground_height_est_m"] = float(x.h)
+            extras["n_ground_updates"] = int(self.n_ground)
+            extras["n_ground_rejected"] = int(self.n_ground_rejected)
         return extras

@@ -12,7 +12,9 @@ The visual frame's states are managed by three operations: :meth:`WeissEkf.set_s
 (a new odometry session), :meth:`WeissEkf.anchor_at_pose` (the frame becomes a clone of the
 current camera pose, so later poses measure the motion since) and :meth:`WeissEkf.add_drift`
 (one step of odometry drift). :meth:`WeissEkf.update_cross_velocity` fuses a ground
-vehicle's non-holonomic constraint (:mod:`~vio_bench.baselines.ekf_weiss.nonholonomic`).
+vehicle's non-holonomic constraint (:mod:`~vio_bench.baselines.ekf_weiss.nonholonomic`),
+:meth:`WeissEkf.update_ground` its camera height above the road
+(:mod:`~vio_bench.baselines.ekf_weiss.ground`).
 
 filterpy is imported when a filter is made, not with this module (it loads scipy.stats).
 """
@@ -23,6 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from vio_bench.baselines.ekf_weiss.ground import GroundFit, ground_jacobian
 from vio_bench.baselines.ekf_weiss.lie import exp3, orthonormalize, skew
 from vio_bench.baselines.ekf_weiss.measurement import pose_jacobian, pose_residual
 from vio_bench.baselines.ekf_weiss.nonholonomic import cross_velocity, cross_velocity_jacobian
@@ -41,6 +44,7 @@ class DriftNoise:
         vw_pos: visual-frame translation drift, m/sqrt(s).
         ic_rot, ic_pos, td: extrinsic rotation (rad), translation (m) and time offset (s)
             random walks of the calibrating variant.
+        ground_h: random walk of the camera's height above the ground, m/sqrt(s).
     """
 
     scale_rel: float = 0.01
@@ -49,6 +53,7 @@ class DriftNoise:
     ic_rot: float = 0.0
     ic_pos: float = 0.0
     td: float = 0.0
+    ground_h: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -185,6 +190,8 @@ class WeissEkf:
             Q[L.P_IC, L.P_IC] = np.eye(3) * d.ic_pos**2 * dt
             Q[L.TH_IC, L.TH_IC] = np.eye(3) * d.ic_rot**2 * dt
             Q[L.TD, L.TD] = d.td**2 * dt
+        if L.ground:
+            Q[L.GH, L.GH] = d.ground_h**2 * dt
         self.kf.predict(F=F, Q=Q)
         self.kf.P = 0.5 * (self.kf.P + self.kf.P.T)
 
@@ -259,6 +266,53 @@ class WeissEkf:
         self.kf.update(r.reshape(2, 1), R=np.eye(2) * sigma_mps**2, H=H)
         self._inject(self.kf.x[:, 0])
 
+    def init_ground(self, distance: float, sigma_rel: float) -> None:
+        """Start the ground-height state from a first ground distance (VO units).
+
+        ``h = distance / lambda``; its error follows from the measurement's and the scale's
+        (``dh = dd / lambda - h dlambda / lambda``), so ``h`` starts correlated with the
+        scale, as a clone of this moment's scale would be.
+        """
+        L, x = self.layout, self.x
+        if not L.ground:
+            raise ValueError("the filter has no ground-height state")
+        h = float(distance) / x.lam
+        J = np.zeros(L.dim)
+        J[L.LAM] = -h / x.lam
+        P = self.kf.P
+        P[L.GH, :] = 0.0
+        P[:, L.GH] = 0.0
+        row = J @ P
+        P[L.GH.start, :] = row
+        P[:, L.GH.start] = row
+        P[L.GH.start, L.GH.start] = float(row @ J) + (sigma_rel * h) ** 2
+        self.kf.P = 0.5 * (P + P.T)
+        x.h = h
+
+    def update_ground(self, fit: GroundFit, sigma_rel: float, gate_chi2: float) -> bool:
+        """Fuse one ground distance ``d = lambda * h`` (VO units); False when gated out.
+
+        Args:
+            fit: the distance and the cluster it came from, measured along this filter's up
+                direction (:func:`~vio_bench.baselines.ekf_weiss.ground.ground_distance`).
+            sigma_rel: the distance's noise as a fraction of it.
+            gate_chi2: largest squared Mahalanobis distance (1 dof) accepted.
+        """
+        x = self.x
+        r = float(fit.distance) - x.lam * x.h
+        H = ground_jacobian(x, self.layout, fit.centroid_C,
+                            -self.gravity_W / np.linalg.norm(self.gravity_W))
+        Rm = np.array([[(sigma_rel * float(fit.distance)) ** 2]])
+        S = float((H @ self.kf.P @ H.T)[0, 0]) + Rm[0, 0]
+        if not np.isfinite(r) or not S > 0:
+            raise EstimatorFailure("numerical failure: NaN or inf in the filter state "
+                                   "(ground height)")
+        if r * r / S > gate_chi2:
+            return False
+        self.kf.update(np.array([[r]]), R=Rm, H=H)
+        self._inject(self.kf.x[:, 0])
+        return True
+
     def _inject(self, dx: np.ndarray) -> None:
         """Fold the error estimate into the nominal state, zero it, reset the covariance."""
         L, x = self.layout, self.x
@@ -274,6 +328,8 @@ class WeissEkf:
             x.p_I_C = x.p_I_C + dx[L.P_IC]
             x.R_I_C = orthonormalize(x.R_I_C @ exp3(dx[L.TH_IC]))
             x.t_d = x.t_d + float(dx[L.TD][0])
+        if L.ground:
+            x.h = x.h + float(dx[L.GH][0])
         # reset Jacobian: the new error of a rotation block is Exp(-dtheta) applied to the old
         G = np.eye(L.dim)
         for b in L.rotation_blocks():

@@ -12,7 +12,8 @@ of the monocular odometry (its first keyframe's camera frame, arbitrary scale);
 position it corresponds to), about which the visual frame's scale and rotation act; ``T_I_C``
 is the camera pose in the IMU frame; ``t_d`` (s) is the camera-minus-IMU clock offset left
 over after the nominal calibration, so a frame stamped ``t`` (IMU clock per the calibration)
-was captured at ``t - t_d``.
+was captured at ``t - t_d``; ``h`` (m) is the camera's height above a locally flat ground
+(ground vehicles only, :mod:`~vio_bench.baselines.ekf_weiss.ground`).
 """
 
 from __future__ import annotations
@@ -28,12 +29,15 @@ class StateLayout:
 
     Attributes:
         calib: whether the camera-IMU extrinsic and time offset are states.
+        ground: whether the camera's height above the ground is a state.
 
-    The order is ``dp(3) dv(3) dtheta(3) dbg(3) dba(3) dlambda(1) dtheta_VW(3) dp_VW(3)``
-    and, with ``calib``, ``dp_IC(3) dtheta_IC(3) dt_d(1)``: 22 or 29 entries.
+    The order is ``dp(3) dv(3) dtheta(3) dbg(3) dba(3) dlambda(1) dtheta_VW(3) dp_VW(3)``,
+    with ``calib`` then ``dp_IC(3) dtheta_IC(3) dt_d(1)``, and with ``ground`` last ``dh(1)``:
+    22 to 30 entries.
     """
 
     calib: bool = False
+    ground: bool = False
 
     P = slice(0, 3)
     V = slice(3, 6)
@@ -50,8 +54,14 @@ class StateLayout:
     IMU_DIM = 15
 
     @property
+    def GH(self) -> slice:
+        """The ground-height block (only meaningful with ``ground``)."""
+        start = 29 if self.calib else 22
+        return slice(start, start + 1)
+
+    @property
     def dim(self) -> int:
-        return 29 if self.calib else 22
+        return (29 if self.calib else 22) + int(self.ground)
 
     def rotation_blocks(self) -> list[slice]:
         """Blocks that are rotation errors (they get the reset Jacobian after injection)."""
@@ -80,11 +90,12 @@ class NominalState:
             frame acts about W's origin).
         p_I_C: ``(3,)``, R_I_C: ``(3, 3)`` camera-IMU extrinsic.
         t_d: residual time offset, s.
+        h: camera height above the ground, m (0 until the first ground measurement).
     """
 
     __slots__ = (
         "t_ns", "p_W", "v_W", "R_W_I", "bg", "ba", "lam", "R_V_W", "p_V_W", "c_W", "p_V_0",
-        "p_I_C", "R_I_C", "t_d",
+        "p_I_C", "R_I_C", "t_d", "h",
     )
 
     def __init__(
@@ -111,6 +122,7 @@ class NominalState:
         self.p_I_C = np.array(T_I_C[:3, 3], dtype=float)
         self.R_I_C = np.array(T_I_C[:3, :3], dtype=float)
         self.t_d = 0.0
+        self.h = 0.0
 
     def copy(self) -> NominalState:
         out = NominalState.__new__(NominalState)
@@ -143,6 +155,6 @@ class NominalState:
             [
                 self.p_W, self.v_W, self.R_W_I.ravel(), self.bg, self.ba, [self.lam],
                 self.R_V_W.ravel(), self.p_V_W, self.c_W, self.p_V_0, self.p_I_C,
-                self.R_I_C.ravel(), [self.t_d],
+                self.R_I_C.ravel(), [self.t_d, self.h],
             ]
         )

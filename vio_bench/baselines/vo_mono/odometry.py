@@ -20,7 +20,7 @@ the front-end's undistorted normalised coordinates.
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
 import numpy as np
@@ -107,6 +107,9 @@ class VoOutput:
         n_inliers: PnP inliers (or initial points at ``"init"``).
         n_map: map points after this frame.
         keyframe: whether this frame became a keyframe.
+        points_C: ``(N, 3)`` the map points this frame's pose was located with (its PnP
+            inliers; the start pair's points at ``"init"``), in this camera's frame, VO units;
+            empty without a pose.
     """
 
     t_ns: int
@@ -119,6 +122,7 @@ class VoOutput:
     n_inliers: int
     n_map: int
     keyframe: bool
+    points_C: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
 
 
 @dataclass
@@ -187,12 +191,15 @@ class MonoVo:
 
     # session start ----------------------------------------------------------------------
     def _output(self, frame: TrackedFrame, T_C_V: np.ndarray | None, event: str, n_in: int,
-                keyframe: bool) -> VoOutput:
+                keyframe: bool, X_V: np.ndarray | None = None) -> VoOutput:
+        points_C = np.zeros((0, 3))
+        if T_C_V is not None and X_V is not None and len(X_V):
+            points_C = X_V @ T_C_V[:3, :3].T + T_C_V[:3, 3]
         return VoOutput(
             frame.t_ns, frame.index, self.session,
             None if T_C_V is None else se3.inverse(T_C_V),
             self._session_ref[0], self._session_ref[1], event, int(n_in), len(self._map),
-            keyframe,
+            keyframe, points_C,
         )
 
     def _reset_reference(self, frame: TrackedFrame) -> None:
@@ -237,7 +244,7 @@ class MonoVo:
         self._ref = None
         log.debug("VO session %d started at frame %d with %d points", self.session,
                   frame.index, len(ids))
-        return self._output(frame, T_C1_V, "init", len(ids), True)
+        return self._output(frame, T_C1_V, "init", len(ids), True, X)
 
     def _two_view(self, ref: TrackedFrame, frame: TrackedFrame, i0: np.ndarray,
                   i1: np.ndarray, cv2: Any) -> tuple[np.ndarray, ...] | None:
@@ -324,7 +331,9 @@ class MonoVo:
                 T = self._adjust_window()
         self._map.prune(frame.ids, tuple(kf.view for kf in self._kfs))
         self._T_prev2, self._T_prev = self._T_prev, T
-        return self._output(frame, T, "", n_in, is_kf)
+        used = frame.ids[idx][res.inliers]
+        used = used[self._map.has(used)]  # after the adjustment, where the points are now
+        return self._output(frame, T, "", n_in, is_kf, self._map.get(used))
 
     def _adjust_window(self) -> np.ndarray:
         """Bundle-adjust the window, all but the newest three keyframes (and at least two)
