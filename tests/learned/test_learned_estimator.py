@@ -53,7 +53,7 @@ def test_missing_checkpoint_names_the_file_and_the_training_command(tmp_path, mo
 
 def test_one_pose_per_frame_from_the_initial_state(tmp_path, seq):
     path = _checkpoint(tmp_path)
-    e = VINetEstimator().run(seq, {"checkpoint": str(path)})
+    e = VINetEstimator().run(seq, {"checkpoint": str(path), "imu_bias": "none"})
     traj = e.trajectory
     np.testing.assert_array_equal(traj.t_ns, seq.camera_t_imu_ns())
     T0 = seq.initial_state(int(seq.camera_t_imu_ns()[0])).T_W_I
@@ -81,7 +81,7 @@ def test_gyro_alignment_streams_like_the_whole_sequence_and_is_reported(tmp_path
         torch.nn.init.normal_(m.align_head.weight, std=0.2 / m.cfg.align_gain)
         m.align_head.bias.fill_(0.01)
     path = save_checkpoint(m, tmp_path / "a.pt", {"name": "a", "data": {"camera_rate_hz": 20.0}})
-    e = VINetAugEstimator().run(seq, {"checkpoint": str(path)})
+    e = VINetAugEstimator().run(seq, {"checkpoint": str(path), "imu_bias": "none"})
     arr = prepare_sequence(seq, m.cfg.input_hw)
     want = world_poses(arr.T_W_I[0], predict_arrays(m.eval(), arr, chunk=7))
     np.testing.assert_allclose(e.trajectory.as_matrices(), want, atol=1e-6)
@@ -96,6 +96,38 @@ def test_gyro_alignment_streams_like_the_whole_sequence_and_is_reported(tmp_path
     assert e.extras["gyro_align_deg"] == pytest.approx(np.degrees(np.linalg.norm(r)), abs=1e-4)
     assert "gyro_align_deg" not in VINetEstimator().run(
         seq, {"checkpoint": str(_checkpoint(tmp_path))}).extras
+
+
+def _minus_bias(seq, bias):
+    imu = seq.imu
+    fixed = type(imu)(imu.t_ns, imu.gyro - bias[:3], imu.accel - bias[3:])
+    return seq.with_(imu=fixed)
+
+
+def test_the_initial_biases_come_off_the_samples(tmp_path, seq):
+    path = str(_checkpoint(tmp_path))
+    st = seq.initial_state(int(seq.camera_t_imu_ns()[0]))
+    assert np.abs(st.gyro_bias).max() > 1e-3 and np.abs(st.accel_bias).max() > 1e-3
+    runs = {mode: VINetEstimator().run(seq, {"checkpoint": path, "imu_bias": mode})
+            for mode in ("imu", "gyro", "none")}
+    assert VINetEstimator().default_params()["imu_bias"] == "imu"
+    for mode, bias in (("imu", np.concatenate([st.gyro_bias, st.accel_bias])),
+                       ("gyro", np.concatenate([st.gyro_bias, np.zeros(3)]))):
+        np.testing.assert_allclose(runs[mode].extras["imu_bias_removed"], bias)
+        want = VINetEstimator().run(_minus_bias(seq, bias), {"checkpoint": path,
+                                                             "imu_bias": "none"})
+        np.testing.assert_allclose(runs[mode].trajectory.as_matrices(),
+                                   want.trajectory.as_matrices(), atol=1e-9)
+    assert runs["none"].extras["imu_bias_removed"] == [0.0] * 6
+    moved = runs["imu"].trajectory.as_matrices() - runs["none"].trajectory.as_matrices()
+    assert np.abs(moved).max() > 1e-5
+    # without biases in the initial state there is nothing to remove
+    pose_only = VINetEstimator().run(seq, {"checkpoint": path, "init": "groundtruth-pose-only"})
+    assert pose_only.extras["imu_bias_removed"] == [0.0] * 6
+    np.testing.assert_allclose(pose_only.trajectory.as_matrices(),
+                               runs["none"].trajectory.as_matrices(), atol=1e-12)
+    with pytest.raises(ConfigError, match="imu_bias"):
+        VINetEstimator().check_params({"imu_bias": "accel"})
 
 
 def _truncate(seq, t_end_ns):
@@ -141,7 +173,8 @@ def test_plugins_pass_the_registry_checks():
     for cls in (VINetEstimator, VINetAugEstimator, VNetEstimator):
         reg.register(cls.name, cls)
         est = reg.create(cls.name)
-        assert set(est.default_params()) == {"checkpoint", "init", "threads", "max_position_m"}
+        assert set(est.default_params()) == {"checkpoint", "init", "imu_bias", "threads",
+                                             "max_position_m"}
     assert reg.names() == ["vinet", "vinet-aug", "vnet"]
 
 

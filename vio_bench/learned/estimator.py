@@ -5,7 +5,9 @@ card ``<name>.json``; ``--param checkpoint=PATH`` selects another), starts from 
 state of the shared policy (:mod:`vio_bench.baselines.common.initial`) and consumes the
 sequence through the time-ordered event stream: at every frame after the start frame it runs
 one step of the network on the pair (previous frame, this frame) with every IMU sample since
-the previous frame, carrying the recurrent state, so it is causal by construction.
+the previous frame, carrying the recurrent state, so it is causal by construction. By
+default the initial state's IMU biases are taken off every sample first (``imu_bias``), as
+the classical estimators start from them; the shipped models were trained on raw samples.
 
 Convention: the network predicts the IMU body frame's motion ``T_I0_I(k)`` relative to the
 start frame (the ground truth is ``T_W_I``), so the estimate is ``T_W_I(k) = T_W_I0 @
@@ -33,6 +35,7 @@ from vio_bench.core.types import Estimate, Sequence
 log = logging.getLogger(__name__)
 
 CHECKPOINT_DIR = Path(__file__).resolve().parent / "checkpoints"
+IMU_BIAS_MODES = ("none", "gyro", "imu")
 
 
 class StepRunner:
@@ -93,7 +96,7 @@ class LearnedEstimator:
     """Base of the VINet-family plugins (subclasses set ``name``, ``arch``, ``train_args``)."""
 
     name = "learned"
-    version = "1.0.0"
+    version = "1.1.0"  # 1.1.0: the initial state's IMU biases come off the samples (imu_bias)
     arch = "vinet"
     train_args = ""
 
@@ -103,11 +106,19 @@ class LearnedEstimator:
         Returns:
             - ``checkpoint`` (str, ``""``): weights file; ``""`` means the shipped
               ``vio_bench/learned/checkpoints/<name>.pt`` (its ``.json`` card beside it).
-            - ``init`` (str, ``"groundtruth"``): initial-state policy; only the pose is used.
+            - ``init`` (str, ``"groundtruth"``): initial-state policy: the start pose, and the
+              IMU biases where ``imu_bias`` asks for them.
+            - ``imu_bias`` (str, ``"imu"``): what is taken off every IMU sample before the
+              network and its gyro prior see it: ``"imu"`` (the initial state's gyro and
+              accelerometer biases, as the classical estimators start from them),
+              ``"gyro"`` (its gyro bias only) or ``"none"`` (the raw samples, which is what
+              the shipped models were trained on). With ``init=groundtruth-pose-only`` the
+              biases are zero and nothing is removed.
             - ``threads`` (int, ``1``): torch CPU threads (jobs run in parallel processes).
             - ``max_position_m`` (float, ``1e6``): fail as diverged beyond this distance, m.
         """
-        return {"checkpoint": "", "init": DEFAULT_INIT, "threads": 1, "max_position_m": 1.0e6}
+        return {"checkpoint": "", "init": DEFAULT_INIT, "imu_bias": "imu", "threads": 1,
+                "max_position_m": 1.0e6}
 
     def train_command(self, out_dir: Path) -> str:
         return (f"vio-bench train {self.arch} --preset small --dataset synthetic:euroc-like "
@@ -142,6 +153,9 @@ class LearnedEstimator:
         if p["threads"] < 1:
             raise ConfigError(f"{self.name}: parameter 'threads' must be >= 1")
         check_init_mode(p["init"])
+        if p["imu_bias"] not in IMU_BIAS_MODES:
+            raise ConfigError(f"{self.name}: parameter 'imu_bias' must be one of "
+                              f"{', '.join(IMU_BIAS_MODES)}, got {p['imu_bias']!r}")
         return p
 
     def fingerprint(self, params: Mapping[str, Any]) -> str:
@@ -187,6 +201,11 @@ class LearnedEstimator:
         model, card, path = self.load(p)
         init = initialise(seq, p["init"])
         T0 = np.asarray(init.state.T_W_I, dtype=np.float64)
+        bias = np.zeros(6)
+        if p["imu_bias"] in ("gyro", "imu"):
+            bias[:3] = init.state.gyro_bias
+        if p["imu_bias"] == "imu":
+            bias[3:] = init.state.accel_bias
         runner = StepRunner(model)
         out = PoseCollector()
         hw = model.cfg.input_hw
@@ -202,7 +221,7 @@ class LearnedEstimator:
         t_net = 0.0
         for ev in event_stream(seq):
             if isinstance(ev, ImuEvent):
-                sample = np.concatenate([ev.gyro, ev.accel]).astype(np.float64)
+                sample = np.concatenate([ev.gyro, ev.accel]).astype(np.float64) - bias
                 t_buf.append(ev.t_ns)
                 s_buf.append(sample)
                 last_sample = (ev.t_ns, sample)
@@ -234,6 +253,7 @@ class LearnedEstimator:
             "input_hw": list(hw),
             "predicts": "T_I0_I (IMU body frame, relative to the start frame)",
             "n_imu_samples": int(runner.n_imu),
+            "imu_bias_removed": [float(v) for v in bias],
         }
         if runner.align is not None:  # the model's estimate of log(R_I_S) at the last frame
             extras["gyro_align_rotvec_rad"] = [float(v) for v in runner.align]
@@ -264,3 +284,4 @@ class VNetEstimator(LearnedEstimator):
 
     name = "vnet"
     arch = "vnet"
+    version = "1.0.0"  # without the IMU branch, imu_bias changes nothing
