@@ -11,6 +11,7 @@ from vio_bench.core.errors import ConfigError
 from vio_bench.datasets.synthetic import simulate
 from vio_bench.learned.batcher import LaneBatcher
 from vio_bench.learned.data import (
+    bias_vector,
     gt_increments,
     integrate_gyro,
     make_window,
@@ -65,6 +66,24 @@ def test_targets_are_ground_truth_relative_poses(seq):
     for k in range(len(xi)):
         T = T @ se3.exp(xi[k])
     np.testing.assert_allclose(T, arr.T_W_I[-1], atol=1e-9)
+
+
+def test_prepare_sequence_takes_the_initial_biases_off(seq):
+    t0 = int(seq.camera_t_imu_ns()[0])
+    st = seq.initial_state(t0)
+    raw = prepare_sequence(seq, None)
+    for mode in ("gyro", "imu"):
+        b = bias_vector(st.gyro_bias, st.accel_bias, mode)
+        assert np.abs(b[:3]).max() > 1e-3 and (np.abs(b[3:]).max() > 1e-3) == (mode == "imu")
+        fixed = seq.with_(imu=type(seq.imu)(seq.imu.t_ns, seq.imu.gyro - b[:3],
+                                            seq.imu.accel - b[3:]))
+        want, got = prepare_sequence(fixed, None), prepare_sequence(seq, None, imu_bias=mode)
+        np.testing.assert_allclose(got.imu, want.imu, atol=1e-6)
+        np.testing.assert_allclose(got.gyro_rotvec, want.gyro_rotvec, atol=1e-12)
+        assert np.abs(got.gyro_rotvec - raw.gyro_rotvec).max() > 1e-5
+    np.testing.assert_array_equal(prepare_sequence(seq, None, imu_bias="none").imu, raw.imu)
+    with pytest.raises(ConfigError, match="imu_bias"):
+        prepare_sequence(seq, None, imu_bias="accel")
 
 
 def test_integrate_gyro_constant_rate_and_causality():

@@ -183,15 +183,18 @@ def test_the_card_records_the_revision_training_started_from(tmp_path, monkeypat
 def test_train_main_augmented_name_and_options(tmp_path):
     res = train_main("vinet", preset="tiny", out=tmp_path, augment="rot=0:20deg,dt=0:20ms",
                      epochs=1, minutes=None, n_train=1, n_val=1, train_duration_s=2.0,
-                     val_duration_s=2.0, batch_size=1, window=8, threads=1)
+                     val_duration_s=2.0, batch_size=1, window=8, threads=1, imu_bias="imu")
     assert res.checkpoint.name == "vinet-aug.pt"
     card = json.loads(res.checkpoint.with_suffix(".json").read_text())
+    assert card["training"]["imu_bias"] == "imu"
     assert "rot=0" in card["data"]["augment"] and "dt=0" in card["data"]["augment"]
     # validation: the sequence as it is and once with a fixed augmentation draw
     ids = list(card["validation"]["per_sequence"])
     assert len(ids) == 2 and ids[1].startswith(ids[0] + "|") and "rot=" in ids[1]
     with pytest.raises(ConfigError):
         TrainOptions(loss="bogus")
+    with pytest.raises(ConfigError, match="imu_bias"):
+        TrainOptions(imu_bias="accel")
     with pytest.raises(ConfigError, match="optimizer 'sgd'"):
         TrainOptions(optimizer="sgd")
     with pytest.raises(ConfigError):

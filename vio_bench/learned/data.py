@@ -149,11 +149,34 @@ def gt_frame_range(seq: Sequence) -> np.ndarray:
     return np.flatnonzero((t >= gt_t[0]) & (t <= gt_t[-1]))
 
 
+IMU_BIAS_MODES = ("none", "gyro", "imu")
+
+
+def check_imu_bias_mode(mode: str, who: str) -> None:
+    """Raise :class:`ConfigError` unless ``mode`` is one of :data:`IMU_BIAS_MODES`."""
+    if mode not in IMU_BIAS_MODES:
+        raise ConfigError(f"{who}: 'imu_bias' must be one of {', '.join(IMU_BIAS_MODES)}, "
+                          f"got {mode!r}")
+
+
+def bias_vector(gyro_bias: np.ndarray, accel_bias: np.ndarray, mode: str) -> np.ndarray:
+    """``(6,)`` what ``imu_bias`` mode ``mode`` takes off every ``(gyro, accel)`` sample:
+    nothing (``"none"``), the gyro bias (``"gyro"``) or both biases (``"imu"``)."""
+    check_imu_bias_mode(mode, "bias_vector")
+    out = np.zeros(6)
+    if mode in ("gyro", "imu"):
+        out[:3] = gyro_bias
+    if mode == "imu":
+        out[3:] = accel_bias
+    return out
+
+
 def prepare_sequence(
     seq: Sequence,
     hw: tuple[int, int] | None,
     frame_index: np.ndarray | None = None,
     images: ImageSource | None = None,
+    imu_bias: str = "none",
 ) -> SequenceArrays:
     """Arrays of ``seq`` for training or validation.
 
@@ -164,17 +187,25 @@ def prepare_sequence(
             the ground truth's span.
         images: ``images(frame_index) -> (M, H, W) uint8`` to reuse frames already loaded
             (e.g. a cache of the unperturbed stream); default :func:`load_images`.
+        imu_bias: what comes off every IMU sample (and so off the gyro prior): the biases
+            of the ground-truth state at the first frame used (:func:`bias_vector`), as the
+            learned estimators take off the initial state's.
 
     Returns:
         the arrays, with ``T_W_I`` when ``seq`` has ground truth covering the frames.
     """
+    check_imu_bias_mode(imu_bias, f"sequence {seq.id}")
     idx = gt_frame_range(seq) if frame_index is None else np.asarray(frame_index, np.int64)
     if idx.size < 2:
         raise ConfigError(f"sequence {seq.id}: fewer than two usable frames")
     t = seq.camera_t_imu_ns()[idx]
     start, end = pair_bounds(seq.imu.t_ns, t)
-    imu = np.concatenate([seq.imu.gyro, seq.imu.accel], axis=1).astype(np.float32)
-    rotvec = integrate_gyro(seq.imu.t_ns, seq.imu.gyro, t)
+    imu = np.concatenate([seq.imu.gyro, seq.imu.accel], axis=1)
+    if imu_bias != "none":
+        st = seq.initial_state(int(t[0]))
+        imu = imu - bias_vector(st.gyro_bias, st.accel_bias, imu_bias)
+    rotvec = integrate_gyro(seq.imu.t_ns, imu[:, :3], t)
+    imu = imu.astype(np.float32)
     T = None
     gt = seq.groundtruth
     if gt is not None and np.all(gt.trajectory.covers(t)):

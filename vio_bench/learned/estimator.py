@@ -31,11 +31,11 @@ from vio_bench.baselines.common.params import merge_params
 from vio_bench.core.errors import ConfigError, EstimatorFailure
 from vio_bench.core.events import FrameEvent, ImuEvent, event_stream
 from vio_bench.core.types import Estimate, Sequence
+from vio_bench.learned.data import bias_vector, check_imu_bias_mode
 
 log = logging.getLogger(__name__)
 
 CHECKPOINT_DIR = Path(__file__).resolve().parent / "checkpoints"
-IMU_BIAS_MODES = ("none", "gyro", "imu")
 
 
 class StepRunner:
@@ -153,9 +153,7 @@ class LearnedEstimator:
         if p["threads"] < 1:
             raise ConfigError(f"{self.name}: parameter 'threads' must be >= 1")
         check_init_mode(p["init"])
-        if p["imu_bias"] not in IMU_BIAS_MODES:
-            raise ConfigError(f"{self.name}: parameter 'imu_bias' must be one of "
-                              f"{', '.join(IMU_BIAS_MODES)}, got {p['imu_bias']!r}")
+        check_imu_bias_mode(p["imu_bias"], self.name)
         return p
 
     def fingerprint(self, params: Mapping[str, Any]) -> str:
@@ -201,11 +199,7 @@ class LearnedEstimator:
         model, card, path = self.load(p)
         init = initialise(seq, p["init"])
         T0 = np.asarray(init.state.T_W_I, dtype=np.float64)
-        bias = np.zeros(6)
-        if p["imu_bias"] in ("gyro", "imu"):
-            bias[:3] = init.state.gyro_bias
-        if p["imu_bias"] == "imu":
-            bias[3:] = init.state.accel_bias
+        bias = bias_vector(init.state.gyro_bias, init.state.accel_bias, p["imu_bias"])
         runner = StepRunner(model)
         out = PoseCollector()
         hw = model.cfg.input_hw

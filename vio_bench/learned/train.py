@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from vio_bench.core.errors import ConfigError
+from vio_bench.learned.data import check_imu_bias_mode
 from vio_bench.learned.losses import (
     JOINT_MODES,
     LOSS_MODES,
@@ -96,6 +97,9 @@ class TrainOptions:
         val_chunk: pairs per forward call in validation.
         val_every_steps: also validate (and checkpoint) every this many steps within an epoch
             (``None``: at the end of each epoch only).
+        imu_bias: what comes off the IMU samples of training and validation: ``none`` (the
+            raw samples; the shipped models), ``gyro`` or ``imu`` (the ground-truth initial
+            biases, as the learned estimators' ``imu_bias`` parameter takes them off).
     """
 
     loss: str = "joint"
@@ -122,6 +126,7 @@ class TrainOptions:
     init_weights: str | None = None
     val_chunk: int = 64
     val_every_steps: int | None = None
+    imu_bias: str = "none"
 
     def __post_init__(self) -> None:
         checks = ((self.loss, LOSS_MODES, "loss"), (self.joint_mode, JOINT_MODES, "joint_mode"),
@@ -134,6 +139,7 @@ class TrainOptions:
             raise ConfigError("give epochs or minutes (or both) as the training budget")
         if self.epochs is not None and self.epochs < 1:
             raise ConfigError(f"epochs must be >= 1, got {self.epochs}")
+        check_imu_bias_mode(self.imu_bias, "training option")
         if self.val_every_steps is not None and self.val_every_steps < 1:
             raise ConfigError(f"val_every_steps must be >= 1, got {self.val_every_steps}")
         if self.minutes is not None and not self.minutes > 0:
@@ -286,9 +292,9 @@ def train_model(model, spec: DataSpec, opts: TrainOptions, out: Path | str, name
     train_seqs = load_split(spec, "train")
     val_seqs = load_split(spec, "val")
     cache = FrameCache(hw)
-    maker = PassMaker(train_seqs, cache, augment)
+    maker = PassMaker(train_seqs, cache, augment, opts.imu_bias)
     lengths = maker.lengths()
-    val_arrays = validation_arrays(val_seqs, hw, augment)
+    val_arrays = validation_arrays(val_seqs, hw, augment, opts.imu_bias)
     log.info("data ready in %.1f s: %d training, %d validation sequences (%d with the "
              "augmented copies)", time.perf_counter() - t_load, len(train_seqs), len(val_seqs),
              len(val_arrays))

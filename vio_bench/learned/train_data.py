@@ -133,12 +133,14 @@ class PassMaker:
         sequences: the unperturbed training sequences.
         cache: their frames.
         augment: a range spec (:func:`vio_bench.perturb.parse_augment`) or ``None``.
+        imu_bias: what comes off the IMU samples (:func:`~vio_bench.learned.data.prepare_sequence`).
         draws: the perturbation specs drawn so far (``(sequence id, spec, seed)``), newest last.
     """
 
     sequences: list[Sequence]
     cache: FrameCache
     augment: object | None = None
+    imu_bias: str = "none"
     draws: list[tuple[str, str, int]] = field(default_factory=list)
     _plain: dict[int, SequenceArrays] = field(default_factory=dict)
 
@@ -147,7 +149,8 @@ class PassMaker:
         if self.augment is None or self.augment.is_empty:
             if i not in self._plain:
                 self._plain[i] = prepare_sequence(base, self.cache.hw,
-                                                  images=self.cache.source_for(base, base))
+                                                  images=self.cache.source_for(base, base),
+                                                  imu_bias=self.imu_bias)
             return self._plain[i]
         from vio_bench import perturb
 
@@ -157,7 +160,8 @@ class PassMaker:
         self.draws.append((base.id, spec.canonical(), seed))
         if len(self.draws) > 10_000:
             del self.draws[:5_000]
-        return prepare_sequence(seq, self.cache.hw, images=self.cache.source_for(base, seq))
+        return prepare_sequence(seq, self.cache.hw, images=self.cache.source_for(base, seq),
+                                imu_bias=self.imu_bias)
 
     def lengths(self) -> list[int]:
         """Frames per sequence (unperturbed), to size an epoch; loads every sequence's frames
@@ -175,8 +179,8 @@ class PassMaker:
 VALIDATION_DRAW_SEED = 0
 
 
-def validation_arrays(sequences: list[Sequence], hw: tuple[int, int], augment=None
-                      ) -> list[SequenceArrays]:
+def validation_arrays(sequences: list[Sequence], hw: tuple[int, int], augment=None,
+                      imu_bias: str = "none") -> list[SequenceArrays]:
     """The validation sequences as arrays; with an augmentation, each once more perturbed.
 
     The perturbed copy of sequence ``k`` uses the augmentation draw of
@@ -185,7 +189,7 @@ def validation_arrays(sequences: list[Sequence], hw: tuple[int, int], augment=No
     """
     from dataclasses import replace
 
-    arrays = [prepare_sequence(s, hw) for s in sequences]
+    arrays = [prepare_sequence(s, hw, imu_bias=imu_bias) for s in sequences]
     if augment is None or augment.is_empty:
         return arrays
     from vio_bench import perturb
@@ -194,6 +198,6 @@ def validation_arrays(sequences: list[Sequence], hw: tuple[int, int], augment=No
         rng = np.random.default_rng([VALIDATION_DRAW_SEED, k])
         spec = perturb.sample(augment, rng)
         seq = perturb.apply(base, spec, int(rng.integers(0, 2**31 - 1)))
-        arr = prepare_sequence(seq, hw)
+        arr = prepare_sequence(seq, hw, imu_bias=imu_bias)
         arrays.append(replace(arr, id=f"{base.id}|{spec.canonical()}"))
     return arrays
