@@ -51,6 +51,17 @@ def test_missing_checkpoint_names_the_file_and_the_training_command(tmp_path, mo
         VINetEstimator().run(seq, {"checkpoint": str(tmp_path / "nope.pt")})
 
 
+def test_a_shipped_checkpoint_is_recorded_relative_to_the_package(tmp_path, monkeypatch, seq):
+    shipped = tmp_path / "checkpoints"
+    shipped.mkdir()
+    _checkpoint(shipped, name="vinet")
+    monkeypatch.setattr(est_mod, "CHECKPOINT_DIR", shipped)
+    assert VINetEstimator().run(seq, {}).extras["checkpoint"] == (
+        "vio_bench/learned/checkpoints/vinet.pt")
+    other = _checkpoint(tmp_path, name="mine")
+    assert VINetEstimator().run(seq, {"checkpoint": str(other)}).extras["checkpoint"] == str(other)
+
+
 def test_one_pose_per_frame_from_the_initial_state(tmp_path, seq):
     path = _checkpoint(tmp_path)
     e = VINetEstimator().run(seq, {"checkpoint": str(path), "imu_bias": "none"})
@@ -153,6 +164,7 @@ def test_vnet_ignores_the_imu_and_vinet_reads_it(tmp_path, seq):
     a = VNetEstimator().run(seq, {"checkpoint": str(p_vnet)}).trajectory.as_matrices()
     b = VNetEstimator().run(rotated, {"checkpoint": str(p_vnet)}).trajectory.as_matrices()
     np.testing.assert_allclose(a, b, atol=1e-12)
+    assert "imu_bias_removed" not in VNetEstimator().run(seq, {"checkpoint": str(p_vnet)}).extras
     c = VINetEstimator().run(seq, {"checkpoint": str(p_vinet)}).trajectory.as_matrices()
     d = VINetEstimator().run(rotated, {"checkpoint": str(p_vinet)}).trajectory.as_matrices()
     assert np.abs(c - d).max() > 1e-4

@@ -240,19 +240,31 @@ class LearnedEstimator:
             t_buf, s_buf, before = [], [], last_sample
         extras = {
             "initial_state": init.as_extras(),
-            "checkpoint": str(path),
+            "checkpoint": _recorded_path(path),
             "checkpoint_name": card.get("name"),
             "weights_sha256": card.get("weights_sha256"),
             "model_kind": model.cfg.kind,
             "input_hw": list(hw),
             "predicts": "T_I0_I (IMU body frame, relative to the start frame)",
             "n_imu_samples": int(runner.n_imu),
-            "imu_bias_removed": [float(v) for v in bias],
         }
+        if model.cfg.use_imu:  # a vision-only model never sees the samples
+            extras["imu_bias_removed"] = [float(v) for v in bias]
         if runner.align is not None:  # the model's estimate of log(R_I_S) at the last frame
             extras["gyro_align_rotvec_rad"] = [float(v) for v in runner.align]
             extras["gyro_align_deg"] = float(np.degrees(np.linalg.norm(runner.align)))
         return out.estimate(extras, {"network": t_net})
+
+
+def _recorded_path(path: Path) -> str:
+    """The checkpoint as a result row records it: a shipped one relative to the package
+    (``vio_bench/learned/checkpoints/vinet.pt``), so rows do not depend on where the project
+    is installed; any other as given."""
+    try:
+        rel = path.resolve().relative_to(CHECKPOINT_DIR.resolve())
+    except ValueError:
+        return str(path)
+    return str(Path("vio_bench", "learned", "checkpoints", rel).as_posix())
 
 
 class VINetEstimator(LearnedEstimator):
