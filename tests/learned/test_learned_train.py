@@ -201,3 +201,52 @@ def test_train_main_augmented_name_and_options(tmp_path):
         TrainOptions(epochs=None, minutes=None)
     with pytest.raises(ConfigError):
         train_main("vinet", preset="tiny", out=tmp_path, epochs=1, bogus_option=1)
+
+
+def test_the_weight_average_follows_its_formula_and_restores_the_model():
+    from vio_bench.learned.weight_average import WeightAverage
+
+    torch.manual_seed(0)
+    model = torch.nn.Linear(3, 2)
+    w0 = model.weight.detach().clone()
+    average = WeightAverage(model, decay=0.75)
+    expected = w0.clone()
+    for _ in range(3):
+        with torch.no_grad():
+            model.weight.add_(1.0)
+        average.update(model)
+        expected = 0.75 * expected + 0.25 * model.weight.detach()
+    own = model.weight.detach().clone()
+    with average.applied(model):
+        torch.testing.assert_close(model.weight.detach(), expected)
+    torch.testing.assert_close(model.weight.detach(), own)
+    assert average.updates == 3 and not torch.allclose(expected, own)
+    with pytest.raises(ValueError, match="not the ones"):
+        with average.applied(torch.nn.Linear(3, 3, bias=False)):
+            pass
+    for bad in (0.0, 1.0, 1.5, -0.1):
+        with pytest.raises(ConfigError, match="ema_decay"):
+            TrainOptions(ema_decay=bad)
+
+
+def test_train_main_validates_and_writes_the_averaged_weights(tmp_path):
+    small = dict(preset="tiny", epochs=1, minutes=None, n_train=1, n_val=1,
+                 train_duration_s=2.0, val_duration_s=2.0, batch_size=1, window=8, threads=1,
+                 lr=1e-2, seed=5)
+    start = train_main("vinet", out=tmp_path / "a", **{**small, "lr": 1e-12})
+    init = str(start.last_checkpoint)
+    w0 = torch.load(init, weights_only=True)
+
+    def moved(res) -> float:
+        w = torch.load(res.last_checkpoint, weights_only=True)
+        return max(float((w[k] - w0[k]).abs().max()) for k in w0)
+
+    raw = train_main("vinet", out=tmp_path / "raw", init_weights=init, **small)
+    slow = train_main("vinet", out=tmp_path / "ema", init_weights=init, ema_decay=0.999,
+                      **small)
+    assert raw.steps == slow.steps > 2
+    # the same steps from the same start: the average has moved about 1/1000 as far
+    assert moved(raw) > 1e-3
+    assert moved(slow) < 0.01 * moved(raw)
+    card = json.loads(slow.checkpoint.with_suffix(".json").read_text())
+    assert card["training"]["ema_decay"] == 0.999

@@ -16,11 +16,13 @@ follows the progress through that budget. After every epoch (and every ``val_eve
 steps, when set) the model is validated (ATE without alignment, started from the ground-truth
 first pose) on the validation sequences; the best one is written as ``OUT/NAME.pt`` +
 ``OUT/NAME.json`` and the latest as ``OUT/NAME-last.pt``; the curves go to
-``OUT/NAME-curves.csv``.
+``OUT/NAME-curves.csv``. With ``ema_decay`` the weights validated and written are an
+exponential moving average of the trained ones (:mod:`vio_bench.learned.weight_average`).
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import logging
 import math
@@ -55,6 +57,7 @@ from vio_bench.learned.train_data import (
     synthetic_spec,
     validation_arrays,
 )
+from vio_bench.learned.weight_average import WeightAverage, check_decay
 
 log = logging.getLogger(__name__)
 
@@ -100,6 +103,9 @@ class TrainOptions:
         imu_bias: what comes off the IMU samples of training and validation: ``none`` (the
             raw samples; the shipped models), ``gyro`` or ``imu`` (the ground-truth initial
             biases, as the learned estimators' ``imu_bias`` parameter takes them off).
+        ema_decay: validate and checkpoint an exponential moving average of the weights
+            with this decay per step (:mod:`vio_bench.learned.weight_average`), or ``None``
+            for the raw weights (the shipped models).
     """
 
     loss: str = "joint"
@@ -127,6 +133,7 @@ class TrainOptions:
     val_chunk: int = 64
     val_every_steps: int | None = None
     imu_bias: str = "none"
+    ema_decay: float | None = None
 
     def __post_init__(self) -> None:
         checks = ((self.loss, LOSS_MODES, "loss"), (self.joint_mode, JOINT_MODES, "joint_mode"),
@@ -140,6 +147,7 @@ class TrainOptions:
         if self.epochs is not None and self.epochs < 1:
             raise ConfigError(f"epochs must be >= 1, got {self.epochs}")
         check_imu_bias_mode(self.imu_bias, "training option")
+        check_decay(self.ema_decay)
         if self.val_every_steps is not None and self.val_every_steps < 1:
             raise ConfigError(f"val_every_steps must be >= 1, got {self.val_every_steps}")
         if self.minutes is not None and not self.minutes > 0:
@@ -323,8 +331,14 @@ def train_model(model, spec: DataSpec, opts: TrainOptions, out: Path | str, name
         **(extra_card or {}),
     }
 
+    average = WeightAverage(model, opts.ema_decay) if opts.ema_decay else None
+
+    def evaluated():  # the weights validated and written: the average when there is one
+        return average.applied(model) if average else contextlib.nullcontext()
+
     def validate() -> dict:
-        v = evaluate_arrays(model, val_arrays, opts.val_chunk)
+        with evaluated():
+            v = evaluate_arrays(model, val_arrays, opts.val_chunk)
         model.train()
         return v
 
@@ -363,10 +377,11 @@ def train_model(model, spec: DataSpec, opts: TrainOptions, out: Path | str, name
             card = {**card_base, "validation": v,
                     "progress": {"epoch": epoch, "step": step, "elapsed_s": elapsed},
                     "curves": curves.name}
-            save_checkpoint(model, last_path, card)
-            if v["ate_m"] < best or not best_path.exists():
-                best = min(best, v["ate_m"])
-                save_checkpoint(model, best_path, card)
+            with evaluated():
+                save_checkpoint(model, last_path, card)
+                if v["ate_m"] < best or not best_path.exists():
+                    best = min(best, v["ate_m"])
+                    save_checkpoint(model, best_path, card)
             sums, n = np.zeros(2), 0
 
         while not done:
@@ -380,6 +395,8 @@ def train_model(model, spec: DataSpec, opts: TrainOptions, out: Path | str, name
                 batch = batcher.next_batch()
                 state, (lf, lp) = train_step(model, batch, state, updater, weights,
                                              opts.origin, progress)
+                if average:
+                    average.update(model)
                 sums += (lf, lp)
                 n += 1
                 ran += 1
