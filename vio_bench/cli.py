@@ -314,6 +314,13 @@ def train(
     seed: Annotated[int, typer.Option(help="Training seed.")] = 0,
     train_sequences: Annotated[int, typer.Option(help="Number of synthetic training "
                                                  "sequences (train-0 ...; vinet/vnet).")] = 48,
+    val_sequences: Annotated[int, typer.Option(help="Number of synthetic validation "
+                                               "sequences (val-0 ...; vinet/vnet).")] = 4,
+    train_duration: Annotated[float, typer.Option(help="Seconds of each synthetic training "
+                                                  "sequence (vinet/vnet).")] = 30.0,
+    val_duration: Annotated[float, typer.Option(help="Seconds of each synthetic validation "
+                                                "sequence (vinet/vnet; longer ones pick the "
+                                                "kept checkpoint more reliably).")] = 30.0,
     init_encoder: Annotated[Path | None, typer.Option(help="Encoder weights: a `train flow` "
                                                       "checkpoint or a FlowNetS file.")] = None,
     init_weights: Annotated[Path | None, typer.Option(help="Start from a whole checkpoint of "
@@ -349,7 +356,8 @@ def train(
             options["init_weights"] = str(init_weights)
         result = train_main(kind, preset, dataset, out, loss, augment, epochs,
                             40.0 if minutes is None else minutes, seed, name=name,
-                            n_train=train_sequences,
+                            n_train=train_sequences, n_val=val_sequences,
+                            train_duration_s=train_duration, val_duration_s=val_duration,
                             model_options=dict(_key_values(model or [], "--model")) or None,
                             **options)
     typer.echo(f"wrote {result.checkpoint} (validation ATE {result.best_val_ate_m:.3f} m, "

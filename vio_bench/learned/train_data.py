@@ -56,6 +56,12 @@ class DataSpec:
 def synthetic_spec(dataset: str, n_train: int, n_val: int, train_duration_s: float | None,
                    val_duration_s: float | None) -> DataSpec:
     """The split-by-seed spec of a ``synthetic[:PRESET[,options]]`` dataset."""
+    for what, n in (("training", n_train), ("validation", n_val)):
+        if n < 1:
+            raise ConfigError(f"{what} sequences: need at least 1, got {n}")
+    for what, d in (("training", train_duration_s), ("validation", val_duration_s)):
+        if d is not None and not d > 0:
+            raise ConfigError(f"{what} sequence duration must be > 0 s, got {d}")
     return DataSpec(dataset, tuple(f"train-{k}" for k in range(n_train)),
                     tuple(f"val-{k}" for k in range(n_val)), train_duration_s, val_duration_s)
 
