@@ -249,7 +249,7 @@ def test_run_refuses_seeds_and_a_seed_list_together_and_hints_at_folder_specs(tm
 
 
 def test_train_takes_the_synthetic_split_sizes_and_durations(tmp_path):
-    res = invoke("train", "vinet", "--preset", "tiny", "--epochs", "1", "--out", str(tmp_path),
+    res = invoke("train", "vinet", "--preset", "tiny", "--steps", "3", "--out", str(tmp_path),
                  "--train-sequences", "1", "--val-sequences", "2", "--train-duration", "2",
                  "--val-duration", "2.5", "--option", "batch_size=1", "--option", "window=8",
                  "--option", "threads=1")
@@ -258,6 +258,8 @@ def test_train_takes_the_synthetic_split_sizes_and_durations(tmp_path):
     assert card["data"]["train"] == ["train-0"] and card["data"]["val"] == ["val-0", "val-1"]
     assert (card["data"]["train_duration_s"], card["data"]["val_duration_s"]) == (2.0, 2.5)
     assert len(card["validation"]["per_sequence"]) == 2
+    assert card["progress"]["step"] == 3 and card["training"]["steps"] == 3
+    assert card["training"]["minutes"] is None
     bad = invoke("train", "vinet", "--preset", "tiny", "--epochs", "1", "--out",
                  str(tmp_path / "b"), "--val-sequences", "0")
     assert bad.exit_code != 0 and "validation sequences: need at least 1" in bad.output

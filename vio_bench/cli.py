@@ -309,8 +309,12 @@ def train(
     augment: Annotated[str, typer.Option(help="Calibration augmentation ranges, e.g. "
                                          "rot=0:20deg,dt=0:50ms.")] = "none",
     epochs: Annotated[int | None, typer.Option(help="Stop after this many epochs.")] = None,
-    minutes: Annotated[float | None, typer.Option(help="Stop after this many minutes.")]
+    minutes: Annotated[float | None, typer.Option(help="Stop after this many minutes "
+                                                  "(default 40, none with --steps).")]
     = None,
+    steps: Annotated[int | None, typer.Option(help="Stop after this many iterations (vinet/"
+                                              "vnet; a budget that reproduces on any "
+                                              "machine).")] = None,
     seed: Annotated[int, typer.Option(help="Training seed.")] = 0,
     train_sequences: Annotated[int, typer.Option(help="Number of synthetic training "
                                                  "sequences (train-0 ...; vinet/vnet).")] = 48,
@@ -354,8 +358,12 @@ def train(
             options["init_encoder"] = str(init_encoder)
         if init_weights is not None:
             options["init_weights"] = str(init_weights)
-        result = train_main(kind, preset, dataset, out, loss, augment, epochs,
-                            40.0 if minutes is None else minutes, seed, name=name,
+        if steps is not None:
+            options["steps"] = steps
+        if minutes is None and steps is None:
+            minutes = 40.0
+        result = train_main(kind, preset, dataset, out, loss, augment, epochs, minutes, seed,
+                            name=name,
                             n_train=train_sequences, n_val=val_sequences,
                             train_duration_s=train_duration, val_duration_s=val_duration,
                             model_options=dict(_key_values(model or [], "--model")) or None,

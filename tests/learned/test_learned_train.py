@@ -132,6 +132,18 @@ def test_train_main_validates_every_n_steps_within_an_epoch(tmp_path):
         TrainOptions(val_every_steps=0)
 
 
+def test_train_main_stops_after_a_budget_in_iterations(tmp_path):
+    res = train_main("vinet", preset="tiny", out=tmp_path, epochs=None, minutes=None, steps=5,
+                     n_train=2, n_val=1, train_duration_s=2.5, val_duration_s=2.0,
+                     batch_size=2, window=6, threads=1, val_every_steps=2)
+    rows = list(csv.DictReader(open(res.curves)))
+    assert res.steps == 5 and [int(r["step"]) for r in rows] == [0, 2, 4, 5]
+    assert float(rows[-2]["progress"]) == pytest.approx(0.8)
+    with pytest.raises(ConfigError, match="steps must be"):
+        TrainOptions(steps=0)
+    TrainOptions(epochs=None, minutes=None, steps=1)  # a budget on its own
+
+
 def test_train_main_continues_from_a_whole_checkpoint(tmp_path):
     small = dict(preset="tiny", minutes=None, n_train=1, n_val=1, train_duration_s=2.0,
                  val_duration_s=2.0, batch_size=1, window=8, threads=1)

@@ -10,12 +10,12 @@ Each iteration takes one window per lane from :class:`~vio_bench.learned.batcher
 resets the state of lanes that start a new sequence pass, runs the model from the carried
 (detached) state, computes both losses (:mod:`vio_bench.learned.losses`) and updates the
 weights (``f2f``, ``se3`` = full SE(3) pose, or ``joint`` = Algorithm 1). Training stops after
-``epochs`` epochs or ``minutes`` of wall time of the training loop (data loading and frame
-rendering come before it and are not counted), whichever comes first; the λ2/λ1 schedule
-follows the progress through that budget. After every epoch (and every ``val_every_steps``
-steps, when set) the model is validated (ATE without alignment, started from the ground-truth
-first pose) on the validation sequences; the best one is written as ``OUT/NAME.pt`` +
-``OUT/NAME.json`` and the latest as ``OUT/NAME-last.pt``; the curves go to
+``epochs`` epochs, ``steps`` iterations or ``minutes`` of wall time of the training loop (data
+loading and frame rendering come before it and are not counted), whichever comes first; the
+λ2/λ1 schedule follows the progress through that budget. After every epoch (and every
+``val_every_steps`` steps, when set) the model is validated (ATE without alignment, started
+from the ground-truth first pose) on the validation sequences; the best one is written as
+``OUT/NAME.pt`` + ``OUT/NAME.json`` and the latest as ``OUT/NAME-last.pt``; the curves go to
 ``OUT/NAME-curves.csv``. With ``ema_decay`` the weights validated and written are an
 exponential moving average of the trained ones (:mod:`vio_bench.learned.weight_average`).
 """
@@ -79,7 +79,9 @@ class TrainOptions:
         origin: SE(3) loss origin, ``window`` or ``sequence``.
         augment: augmentation range spec (``"none"``: none).
         augment_every: draw a perturbation per ``sequence`` pass or per ``window``.
-        epochs, minutes: budget (``None``: unbounded; at least one must be set).
+        epochs, minutes, steps: budget (``None``: unbounded; at least one must be set;
+            training stops at whichever ends first). A budget in iterations (``steps``)
+            reproduces on any machine; one in minutes does not.
         batch_size, window: lanes and pairs per window.
         lr, ratio_start, ratio_end: ``λ1 + λ2`` and the ``λ2/λ1`` schedule. The paper gives
             no rate; 1e-3 does not even over-fit one 30 s sequence with the ``small`` preset
@@ -115,6 +117,7 @@ class TrainOptions:
     augment_every: str = "sequence"
     epochs: int | None = None
     minutes: float | None = 40.0
+    steps: int | None = None
     batch_size: int = 8
     window: int = 16
     lr: float = 1e-4
@@ -142,8 +145,10 @@ class TrainOptions:
         for value, allowed, what in checks:
             if value not in allowed:
                 raise ConfigError(f"{what} '{value}': expected one of {', '.join(allowed)}")
-        if self.epochs is None and self.minutes is None:
-            raise ConfigError("give epochs or minutes (or both) as the training budget")
+        if self.epochs is None and self.minutes is None and self.steps is None:
+            raise ConfigError("give epochs, minutes or steps as the training budget")
+        if self.steps is not None and self.steps < 1:
+            raise ConfigError(f"steps must be >= 1, got {self.steps}")
         if self.epochs is not None and self.epochs < 1:
             raise ConfigError(f"epochs must be >= 1, got {self.epochs}")
         check_imu_bias_mode(self.imu_bias, "training option")
@@ -314,7 +319,8 @@ def train_model(model, spec: DataSpec, opts: TrainOptions, out: Path | str, name
                       opts.joint_mode, opts.clip_grad_norm, opts.rms_alpha, opts.rms_eps,
                       opts.optimizer)
     steps_per_epoch = len(batcher)
-    total_steps = opts.epochs * steps_per_epoch if opts.epochs else None
+    budgets = [n for n in (opts.epochs and opts.epochs * steps_per_epoch, opts.steps) if n]
+    total_steps = min(budgets) if budgets else None
 
     curves = out / f"{name}-curves.csv"
     best_path, last_path = out / f"{name}.pt", out / f"{name}-last.pt"
