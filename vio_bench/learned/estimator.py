@@ -7,7 +7,8 @@ sequence through the time-ordered event stream: at every frame after the start f
 one step of the network on the pair (previous frame, this frame) with every IMU sample since
 the previous frame, carrying the recurrent state, so it is causal by construction. By
 default the initial state's IMU biases are taken off every sample first (``imu_bias``), as
-the classical estimators start from them; the shipped models were trained on raw samples.
+the classical estimators start from them; the shipped ``vinet-aug`` was trained on raw
+samples, the shipped ``vinet``'s last training stage on samples with the biases removed.
 
 Convention: the network predicts the IMU body frame's motion ``T_I0_I(k)`` relative to the
 start frame (the ground truth is ``T_W_I``), so the estimate is ``T_W_I(k) = T_W_I0 @
@@ -112,7 +113,7 @@ class LearnedEstimator:
               network and its gyro prior see it: ``"imu"`` (the initial state's gyro and
               accelerometer biases, as the classical estimators start from them),
               ``"gyro"`` (its gyro bias only) or ``"none"`` (the raw samples, which is what
-              the shipped models were trained on). With ``init=groundtruth-pose-only`` the
+              the shipped ``vinet-aug`` was trained on). With ``init=groundtruth-pose-only`` the
               biases are zero and nothing is removed.
             - ``threads`` (int, ``1``): torch CPU threads (jobs run in parallel processes).
             - ``max_position_m`` (float, ``1e6``): fail as diverged beyond this distance, m.
