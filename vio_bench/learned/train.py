@@ -103,11 +103,13 @@ class TrainOptions:
         val_every_steps: also validate (and checkpoint) every this many steps within an epoch
             (``None``: at the end of each epoch only).
         imu_bias: what comes off the IMU samples of training and validation: ``none`` (the
-            raw samples; the shipped models), ``gyro`` or ``imu`` (the ground-truth initial
-            biases, as the learned estimators' ``imu_bias`` parameter takes them off).
+            raw samples; the shipped ``vinet-aug`` and ``vnet``), ``gyro`` or ``imu`` (the
+            ground-truth initial biases, as the learned estimators' ``imu_bias`` parameter
+            takes them off; ``vinet``'s last stage).
         ema_decay: validate and checkpoint an exponential moving average of the weights
             with this decay per step (:mod:`vio_bench.learned.weight_average`), or ``None``
-            for the raw weights (the shipped models).
+            for the raw weights (the shipped ``vinet-aug`` and ``vnet``; ``vinet``'s last
+            stage used ``0.998``).
     """
 
     loss: str = "joint"
