@@ -262,3 +262,34 @@ def test_train_main_validates_and_writes_the_averaged_weights(tmp_path):
     assert moved(slow) < 0.01 * moved(raw)
     card = json.loads(slow.checkpoint.with_suffix(".json").read_text())
     assert card["training"]["ema_decay"] == 0.999
+
+
+def test_keep_checkpoints_writes_every_validated_checkpoint(tmp_path):
+    small = dict(preset="tiny", epochs=None, minutes=None, steps=6, n_train=1, n_val=1,
+                 train_duration_s=2.0, val_duration_s=2.0, batch_size=1, window=8, threads=1,
+                 lr=1e-2, seed=5, val_every_steps=2)
+    train_main("vinet", out=tmp_path / "plain", **small)
+    assert not list((tmp_path / "plain").glob("vinet-step*.pt"))
+    kept = train_main("vinet", out=tmp_path / "kept", keep_checkpoints=True, **small)
+    with open(kept.curves) as f:
+        validated = [int(r["step"]) for r in csv.DictReader(f) if int(r["step"]) > 0]
+    def step_of(p) -> int:
+        return int(p.stem.removeprefix("vinet-step"))
+
+    files = sorted((tmp_path / "kept").glob("vinet-step*.pt"), key=step_of)
+    assert len(validated) >= 2
+    assert [step_of(p) for p in files] == sorted(validated)
+    for p in files:
+        card = json.loads(p.with_suffix(".json").read_text())
+        assert card["progress"]["step"] == step_of(p)
+    final = torch.load(kept.last_checkpoint, weights_only=True)
+    at_end = torch.load(files[-1], weights_only=True)
+    first = torch.load(files[0], weights_only=True)
+    assert all(torch.equal(final[k], at_end[k]) for k in final)
+    assert any(not torch.equal(first[k], final[k]) for k in final)
+
+
+@pytest.mark.parametrize("bad", ["yes", 1])
+def test_keep_checkpoints_must_be_a_bool(bad):
+    with pytest.raises(ConfigError, match="keep_checkpoints"):
+        TrainOptions(keep_checkpoints=bad)

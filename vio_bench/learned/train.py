@@ -15,7 +15,8 @@ loading and frame rendering come before it and are not counted), whichever comes
 λ2/λ1 schedule follows the progress through that budget. After every epoch (and every
 ``val_every_steps`` steps, when set) the model is validated (ATE without alignment, started
 from the ground-truth first pose) on the validation sequences; the best one is written as
-``OUT/NAME.pt`` + ``OUT/NAME.json`` and the latest as ``OUT/NAME-last.pt``; the curves go to
+``OUT/NAME.pt`` + ``OUT/NAME.json`` and the latest as ``OUT/NAME-last.pt`` (with
+``keep_checkpoints`` each one also as ``OUT/NAME-stepN.pt``); the curves go to
 ``OUT/NAME-curves.csv``. With ``ema_decay`` the weights validated and written are an
 exponential moving average of the trained ones (:mod:`vio_bench.learned.weight_average`).
 """
@@ -109,7 +110,10 @@ class TrainOptions:
         ema_decay: validate and checkpoint an exponential moving average of the weights
             with this decay per step (:mod:`vio_bench.learned.weight_average`), or ``None``
             for the raw weights (the shipped ``vinet-aug`` and ``vnet``; ``vinet``'s last
-            stage used ``0.998``).
+            stages used ``0.998``).
+        keep_checkpoints: also write every validated checkpoint as ``OUT/NAME-stepN.pt`` (+
+            its card), so that a checkpoint chosen later by another measure than the
+            training validation stays on disk.
     """
 
     loss: str = "joint"
@@ -139,6 +143,7 @@ class TrainOptions:
     val_every_steps: int | None = None
     imu_bias: str = "none"
     ema_decay: float | None = None
+    keep_checkpoints: bool = False
 
     def __post_init__(self) -> None:
         checks = ((self.loss, LOSS_MODES, "loss"), (self.joint_mode, JOINT_MODES, "joint_mode"),
@@ -155,6 +160,9 @@ class TrainOptions:
             raise ConfigError(f"epochs must be >= 1, got {self.epochs}")
         check_imu_bias_mode(self.imu_bias, "training option")
         check_decay(self.ema_decay)
+        if not isinstance(self.keep_checkpoints, bool):
+            raise ConfigError(f"keep_checkpoints: expected true or false, got "
+                              f"{self.keep_checkpoints!r}")
         if self.val_every_steps is not None and self.val_every_steps < 1:
             raise ConfigError(f"val_every_steps must be >= 1, got {self.val_every_steps}")
         if self.minutes is not None and not self.minutes > 0:
@@ -387,6 +395,8 @@ def train_model(model, spec: DataSpec, opts: TrainOptions, out: Path | str, name
                     "curves": curves.name}
             with evaluated():
                 save_checkpoint(model, last_path, card)
+                if opts.keep_checkpoints:
+                    save_checkpoint(model, out / f"{name}-step{step}.pt", card)
                 if v["ate_m"] < best or not best_path.exists():
                     best = min(best, v["ate_m"])
                     save_checkpoint(model, best_path, card)
