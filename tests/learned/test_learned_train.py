@@ -273,6 +273,7 @@ def test_keep_checkpoints_writes_every_validated_checkpoint(tmp_path):
     kept = train_main("vinet", out=tmp_path / "kept", keep_checkpoints=True, **small)
     with open(kept.curves) as f:
         validated = [int(r["step"]) for r in csv.DictReader(f) if int(r["step"]) > 0]
+
     def step_of(p) -> int:
         return int(p.stem.removeprefix("vinet-step"))
 
