@@ -65,6 +65,8 @@ log = logging.getLogger(__name__)
 # model fields that only add a zero-initialised head: ``--init-weights`` may start from a
 # model without it (the head then starts at zero and the rest is loaded)
 ADDED_HEAD_FIELDS = ("gyro_align", "align_gain")
+# model fields that only add zero-initialised input weights (the far frame's channel)
+ADDED_INPUT_FIELDS = ("far_frame_gap",)
 
 CURVE_FIELDS = ("epoch", "step", "windows", "elapsed_s", "progress", "lr_pose", "lr_f2f",
                 "train_f2f", "train_pose", "val_ate_m", "val_rot_deg")
@@ -209,24 +211,35 @@ def start_record(opts: TrainOptions) -> dict[str, str | None]:
 
 def _init_weights(model, path: str) -> str:
     from vio_bench.learned.checkpoint import load_checkpoint
+    from vio_bench.learned.model import with_far_channel
 
     source, _ = load_checkpoint(path)
     diff = sorted(k for k, v in model.cfg.to_dict().items() if source.cfg.to_dict().get(k) != v)
-    if set(diff) - set(ADDED_HEAD_FIELDS):
+    if set(diff) - set(ADDED_HEAD_FIELDS) - set(ADDED_INPUT_FIELDS):
         raise ConfigError(f"init_weights {path}: a different model (fields differ: "
                           f"{', '.join(diff)}); start it with the same preset, kind and "
                           f"--model options")
+    if "far_frame_gap" in diff:  # a model without the far frame: its channel starts at zero
+        if source.cfg.far_frame_gap != 0:
+            raise ConfigError(f"init_weights {path}: its far_frame_gap "
+                              f"{source.cfg.far_frame_gap} differs from this model's "
+                              f"{model.cfg.far_frame_gap}")
+        diff = [k for k in diff if k not in ADDED_INPUT_FIELDS]
+        state = with_far_channel(source.state_dict(), model.encoder, "encoder.")
+        log.info("init_weights %s: the far-frame input channel starts at zero", path)
+    else:
+        state = source.state_dict()
     if diff:  # a model without the gyro alignment: every weight but the new head's
         if source.cfg.gyro_align != "none":
             raise ConfigError(f"init_weights {path}: its gyro_align '{source.cfg.gyro_align}' "
                               f"differs from this model's '{model.cfg.gyro_align}'")
-        missing, unexpected = model.load_state_dict(source.state_dict(), strict=False)
+        missing, unexpected = model.load_state_dict(state, strict=False)
         if unexpected or any(not k.startswith("align_head.") for k in missing):
             raise ConfigError(f"init_weights {path}: weights do not match "
                               f"(missing {missing}, unexpected {unexpected})")
         log.info("init_weights %s: every weight but the new gyro alignment head", path)
         return "checkpoint"
-    model.load_state_dict(source.state_dict())
+    model.load_state_dict(state)
     return "checkpoint"
 
 
