@@ -98,17 +98,23 @@ def test_state_carried_between_windows(kind):
     assert not torch.allclose(fresh.xi, whole.xi[:, 3:])
 
 
+def _frame_by_frame_xi(m, images, imu, imu_len, gyro):
+    """The se(3) outputs of the pairs run one per call with the state carried."""
+    s, xs = None, []
+    for t in range(images.shape[1] - 1):
+        o, s = m(images[:, t : t + 2], imu[:, t : t + 1], imu_len[:, t : t + 1],
+                 gyro[:, t : t + 1], state=s)
+        xs.append(o.xi)
+    return torch.cat(xs, 1)
+
+
 def test_frame_by_frame_equals_window():
     m = _model("tiny")
     images, imu, imu_len, gyro = _inputs(m.cfg, B=1, T=5)
     with torch.no_grad():
         whole, _ = m(images, imu, imu_len, gyro)
-        s, xs = None, []
-        for t in range(5):
-            o, s = m(images[:, t : t + 2], imu[:, t : t + 1], imu_len[:, t : t + 1],
-                     gyro[:, t : t + 1], state=s)
-            xs.append(o.xi)
-    torch.testing.assert_close(torch.cat(xs, 1), whole.xi)
+        steps = _frame_by_frame_xi(m, images, imu, imu_len, gyro)
+    torch.testing.assert_close(steps, whole.xi)
 
 
 def test_state_reset_zeroes_only_flagged_lanes():
@@ -294,15 +300,11 @@ def test_far_frame_model_frame_by_frame_equals_window_and_is_causal():
     images, imu, imu_len, gyro = _inputs(m.cfg, B=1, T=6)
     with torch.no_grad():
         whole, _ = m(images, imu, imu_len, gyro)
-        s, xs = None, []
-        for t in range(6):
-            o, s = m(images[:, t : t + 2], imu[:, t : t + 1], imu_len[:, t : t + 1],
-                     gyro[:, t : t + 1], state=s)
-            xs.append(o.xi)
+        steps = _frame_by_frame_xi(m, images, imu, imu_len, gyro)
         later = images.clone()
         later[:, 5:] = 255 - later[:, 5:]
         changed, _ = m(later, imu, imu_len, gyro)
-    torch.testing.assert_close(torch.cat(xs, 1), whole.xi)
+    torch.testing.assert_close(steps, whole.xi)
     assert torch.equal(changed.xi[:, :4], whole.xi[:, :4])
     assert not torch.allclose(changed.xi[:, 4:], whole.xi[:, 4:])
 
