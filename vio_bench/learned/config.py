@@ -52,7 +52,8 @@ Departures, each configurable; ``paper`` has only the first:
   under a pixel, so the pair says little about velocity; the far frame shows the motion of
   the last ``far_frame_gap / rate`` seconds. Its first-layer weights start at zero when a
   model without the channel is loaded (``--init-weights``, a flow or FlowNetS encoder), so
-  such a run starts from that model's outputs.
+  such a run starts from that model's outputs; at Adam's rate of ~1e-4 the channel barely
+  moves from zero in 1,000 iterations (``benchmarks/training-curves/experiments/``).
 - ``imu_carry_state``: the IMU LSTM runs continuously at IMU rate and its state is carried
   from one frame pair to the next ("multi-rate LSTM"); ``False`` restarts it at every pair.
 """
