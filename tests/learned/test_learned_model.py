@@ -345,3 +345,18 @@ def test_far_channel_added_at_zero_reproduces_the_model_without_it():
 def test_far_frame_gap_validation(gap):
     with pytest.raises(ConfigError, match="far_frame_gap"):
         preset_config("tiny", "vinet", far_frame_gap=gap)
+
+
+def test_far_gain_scales_only_the_far_channel():
+    m = _far_model(gap=3)
+    g = VINet(m.cfg.with_(far_gain=4.0)).eval()
+    g.load_state_dict(m.state_dict())
+    with torch.no_grad():
+        g.encoder.conv1[0].weight[:, 2] /= 4.0  # the same effective weight
+    images, imu, imu_len, gyro = _inputs(m.cfg, B=1, T=4)
+    with torch.no_grad():
+        a, _ = m(images, imu, imu_len, gyro)
+        b, _ = g(images, imu, imu_len, gyro)
+    torch.testing.assert_close(a.xi, b.xi)
+    with pytest.raises(ConfigError, match="far_gain"):
+        preset_config("tiny", "vinet", far_gain=0.0)

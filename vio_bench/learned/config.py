@@ -53,7 +53,9 @@ Departures, each configurable; ``paper`` has only the first:
   the last ``far_frame_gap / rate`` seconds. Its first-layer weights start at zero when a
   model without the channel is loaded (``--init-weights``, a flow or FlowNetS encoder), so
   such a run starts from that model's outputs; at Adam's rate of ~1e-4 the channel barely
-  moves from zero in 1,000 iterations (``benchmarks/training-curves/experiments/``).
+  moves from zero in 1,000 iterations (``benchmarks/training-curves/experiments/``), so
+  ``far_gain`` multiplies the far channel's (normalised) input, and with it the rate at which
+  its weights' effect moves, as ``align_gain`` does for the alignment head.
 - ``imu_carry_state``: the IMU LSTM runs continuously at IMU rate and its state is carried
   from one frame pair to the next ("multi-rate LSTM"); ``False`` restarts it at every pair.
 """
@@ -110,6 +112,7 @@ class ModelConfig:
         in_channels: channels of the stacked frame pair (2 grey frames).
         far_frame_gap: ``0`` (off) or ``>= 2``: stack the frame this many frames before the
             pair's second frame as one more channel (:attr:`input_channels`).
+        far_gain: factor of the far channel's normalised input.
         encoder: conv layers, FlowNetS names.
         pixel_mean, pixel_std: ``x = (pixel / 255 - mean) / std``.
         feature_dropout: dropout probability on the flattened conv map (training only).
@@ -131,6 +134,7 @@ class ModelConfig:
     input_hw: tuple[int, int] = (96, 128)
     in_channels: int = 2
     far_frame_gap: int = 0
+    far_gain: float = 1.0
     encoder: tuple[ConvSpec, ...] = field(default_factory=lambda: flownet_layers(0.25, "conv5_1"))
     pixel_mean: float = 0.45
     pixel_std: float = 1.0
@@ -173,6 +177,8 @@ class ModelConfig:
                                             and self.far_frame_gap >= 2):
             raise ConfigError(f"far_frame_gap must be 0 (off) or an integer >= 2 (frames), "
                               f"got {self.far_frame_gap!r}")
+        if not self.far_gain > 0:
+            raise ConfigError(f"far_gain must be > 0, got {self.far_gain}")
         if not 0.0 <= self.feature_dropout < 1.0:
             raise ConfigError(f"feature_dropout must be in [0, 1), got {self.feature_dropout}")
         object.__setattr__(self, "input_hw", tuple(int(x) for x in self.input_hw))

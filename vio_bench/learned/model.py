@@ -201,7 +201,7 @@ class VINet(nn.Module):
         Args:
             images: ``(B, T + 1, H, W)`` grey frames, uint8 (0..255) or float in the same range.
             far: ``(B, T, H, W)`` the far frame of each pair (``far_frame_gap``), stacked
-                after the pair as a third channel.
+                after the pair as a third channel (its normalised value times ``far_gain``).
 
         Returns:
             ``(B, T, visual_dim)``.
@@ -210,6 +210,8 @@ class VINet(nn.Module):
         stack = [images[:, :-1], images[:, 1:]] + ([] if far is None else [far])
         x = torch.stack(stack, dim=2).to(self.head.weight.dtype) / 255.0
         x = (x - self.cfg.pixel_mean) / self.cfg.pixel_std
+        if far is not None and self.cfg.far_gain != 1.0:
+            x = torch.cat([x[:, :, :2], x[:, :, 2:] * self.cfg.far_gain], dim=2)
         f = self.encoder(x.reshape(B * (T1 - 1), len(stack), H, W)).flatten(1)
         return self.dropout(f).reshape(B, T1 - 1, -1)
 

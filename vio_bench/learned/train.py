@@ -66,7 +66,7 @@ log = logging.getLogger(__name__)
 # model without it (the head then starts at zero and the rest is loaded)
 ADDED_HEAD_FIELDS = ("gyro_align", "align_gain")
 # model fields that only add zero-initialised input weights (the far frame's channel)
-ADDED_INPUT_FIELDS = ("far_frame_gap",)
+ADDED_INPUT_FIELDS = ("far_frame_gap", "far_gain")
 
 CURVE_FIELDS = ("epoch", "step", "windows", "elapsed_s", "progress", "lr_pose", "lr_f2f",
                 "train_f2f", "train_pose", "val_ate_m", "val_rot_deg")
@@ -219,11 +219,12 @@ def _init_weights(model, path: str) -> str:
         raise ConfigError(f"init_weights {path}: a different model (fields differ: "
                           f"{', '.join(diff)}); start it with the same preset, kind and "
                           f"--model options")
-    if "far_frame_gap" in diff:  # a model without the far frame: its channel starts at zero
+    far_diff = [k for k in diff if k in ADDED_INPUT_FIELDS]
+    if far_diff:  # from a model without the far frame: its channel starts at zero
         if source.cfg.far_frame_gap != 0:
-            raise ConfigError(f"init_weights {path}: its far_frame_gap "
-                              f"{source.cfg.far_frame_gap} differs from this model's "
-                              f"{model.cfg.far_frame_gap}")
+            raise ConfigError(f"init_weights {path}: a far-frame model whose "
+                              f"{', '.join(far_diff)} differ from this model's; start from "
+                              f"the same far-frame settings or from a model without them")
         diff = [k for k in diff if k not in ADDED_INPUT_FIELDS]
         state = with_far_channel(source.state_dict(), model.encoder, "encoder.")
         log.info("init_weights %s: the far-frame input channel starts at zero", path)
