@@ -133,6 +133,23 @@ def _maker(seqs, augment=None):
     return PassMaker(seqs, FrameCache((32, 40)), augment)
 
 
+def test_frame_cache_keeps_one_copy_and_lets_the_renderer_go():
+    seq = simulate("euroc-like", 13, 2.0, resolution=(80, 60))
+    loader = seq.camera.loader
+    loader(0)
+    assert loader._renderer is not None
+    maker = _maker([seq])
+    maker.lengths()
+    frames = maker.cache.frames(seq)
+    arrays = maker(0, np.random.default_rng(0))
+    assert np.shares_memory(arrays.images, frames)  # the pass's frames are the cached ones
+    assert not frames.flags.writeable
+    assert loader._renderer is None  # the world and its textures are no longer held
+    np.testing.assert_array_equal(arrays.images, prepare_sequence(seq, (32, 40)).images)
+    picked = maker.cache.source_for(seq, seq)(np.array([4, 2, 7]))
+    np.testing.assert_array_equal(picked, frames[[4, 2, 7]])
+
+
 def test_batcher_lanes_walk_consecutive_windows(seq):
     maker = _maker([seq, simulate("euroc-like", 12, 3.0, resolution=(80, 60))])
     lengths = maker.lengths()

@@ -119,15 +119,27 @@ class FrameCache:
         key = id(base)
         if key not in self._frames:
             imgs = load_images(base, np.arange(len(base.camera)), self.hw)
+            imgs.setflags(write=False)
             self._frames[key] = (base, imgs)
+            release = getattr(base.camera.loader, "release", None)
+            if callable(release):  # the simulator's renderer: its world is not needed again
+                release()
         return self._frames[key][1]
 
     def source_for(self, base: Sequence, seq: Sequence):
-        """An image source for :func:`prepare_sequence` of ``seq`` (a copy of ``base``)."""
+        """An image source for :func:`prepare_sequence` of ``seq`` (a copy of ``base``); a
+        contiguous run of frames comes back as a read-only view of the cache, not a copy."""
         if seq.camera.loader is base.camera.loader and len(seq.camera) == len(base.camera):
             cached = self.frames(base)
-            return lambda idx: cached[np.asarray(idx)]
+            return lambda idx: _take(cached, np.asarray(idx))
         return lambda idx: load_images(seq, np.asarray(idx), self.hw)
+
+
+def _take(frames: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """``frames[idx]``, as a view when ``idx`` is a run of consecutive indices."""
+    if idx.ndim == 1 and idx.size and idx[0] >= 0 and np.all(np.diff(idx) == 1):
+        return frames[int(idx[0]):int(idx[0]) + idx.size]
+    return frames[idx]
 
 
 @dataclass
