@@ -19,7 +19,13 @@ from vio_bench.learned.data import (
     prepare_sequence,
     resize_frame,
 )
-from vio_bench.learned.train_data import FrameCache, PassMaker
+from vio_bench.learned.train_data import (
+    FrameCache,
+    PassMaker,
+    load_split,
+    preload_frames,
+    synthetic_spec,
+)
 
 
 @pytest.fixture(scope="module")
@@ -148,6 +154,20 @@ def test_frame_cache_keeps_one_copy_and_lets_the_renderer_go():
     np.testing.assert_array_equal(arrays.images, prepare_sequence(seq, (32, 40)).images)
     picked = maker.cache.source_for(seq, seq)(np.array([4, 2, 7]))
     np.testing.assert_array_equal(picked, frames[[4, 2, 7]])
+
+
+def test_frames_loaded_by_worker_processes_are_the_frames_loaded_here():
+    spec = synthetic_spec("synthetic:euroc-like", 5, 1, 0.6, 0.6)
+    seqs = load_split(spec, "train")
+    here, there = FrameCache((32, 40)), FrameCache((32, 40))
+    preload_frames(here, spec, "train", seqs, workers=1)
+    preload_frames(there, spec, "train", seqs, workers=2, chunk=2)
+    for s in seqs:
+        assert there.frames(s).shape == (len(s.camera), 32, 40)
+        np.testing.assert_array_equal(there.frames(s), here.frames(s))
+    assert not np.array_equal(there.frames(seqs[0]), there.frames(seqs[1]))
+    with pytest.raises(ValueError, match="expected uint8"):
+        there.put(seqs[0], np.zeros((2, 32, 40), np.uint8))
 
 
 def test_batcher_lanes_walk_consecutive_windows(seq):

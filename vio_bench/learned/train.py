@@ -55,6 +55,7 @@ from vio_bench.learned.train_data import (
     FrameCache,
     PassMaker,
     load_split,
+    preload_frames,
     synthetic_spec,
     validation_arrays,
 )
@@ -116,6 +117,8 @@ class TrainOptions:
         keep_checkpoints: also write every validated checkpoint as ``OUT/NAME-stepN.pt`` (+
             its card), so that a checkpoint chosen later by another measure than the
             training validation stays on disk.
+        load_workers: processes that render the training frames before training starts
+            (1: this process); the frames, and so the run, do not depend on it.
     """
 
     loss: str = "joint"
@@ -146,6 +149,7 @@ class TrainOptions:
     imu_bias: str = "none"
     ema_decay: float | None = None
     keep_checkpoints: bool = False
+    load_workers: int = 1
 
     def __post_init__(self) -> None:
         checks = ((self.loss, LOSS_MODES, "loss"), (self.joint_mode, JOINT_MODES, "joint_mode"),
@@ -165,6 +169,9 @@ class TrainOptions:
         if not isinstance(self.keep_checkpoints, bool):
             raise ConfigError(f"keep_checkpoints: expected true or false, got "
                               f"{self.keep_checkpoints!r}")
+        if (not isinstance(self.load_workers, int) or isinstance(self.load_workers, bool)
+                or self.load_workers < 1):
+            raise ConfigError(f"load_workers must be an integer >= 1, got {self.load_workers!r}")
         if self.val_every_steps is not None and self.val_every_steps < 1:
             raise ConfigError(f"val_every_steps must be >= 1, got {self.val_every_steps}")
         if self.minutes is not None and not self.minutes > 0:
@@ -329,6 +336,7 @@ def train_model(model, spec: DataSpec, opts: TrainOptions, out: Path | str, name
     train_seqs = load_split(spec, "train")
     val_seqs = load_split(spec, "val")
     cache = FrameCache(hw)
+    preload_frames(cache, spec, "train", train_seqs, opts.load_workers)
     maker = PassMaker(train_seqs, cache, augment, opts.imu_bias)
     lengths = maker.lengths()
     val_arrays = validation_arrays(val_seqs, hw, augment, opts.imu_bias)

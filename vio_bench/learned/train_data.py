@@ -126,6 +126,17 @@ class FrameCache:
                 release()
         return self._frames[key][1]
 
+    def put(self, base: Sequence, frames: np.ndarray) -> None:
+        """Keep ``frames``, ``(M, H, W) uint8`` at :attr:`hw`, as every frame of ``base``
+        (loaded elsewhere, e.g. by :func:`preload_frames`)."""
+        frames = np.asarray(frames)
+        want = (len(base.camera), *self.hw)
+        if frames.dtype != np.uint8 or frames.shape != want:
+            raise ValueError(f"frames of {base.id}: got {frames.dtype} {frames.shape}, "
+                             f"expected uint8 {want}")
+        frames.setflags(write=False)
+        self._frames[id(base)] = (base, frames)
+
     def source_for(self, base: Sequence, seq: Sequence):
         """An image source for :func:`prepare_sequence` of ``seq`` (a copy of ``base``); a
         contiguous run of frames comes back as a read-only view of the cache, not a copy."""
@@ -140,6 +151,46 @@ def _take(frames: np.ndarray, idx: np.ndarray) -> np.ndarray:
     if idx.ndim == 1 and idx.size and idx[0] >= 0 and np.all(np.diff(idx) == 1):
         return frames[int(idx[0]):int(idx[0]) + idx.size]
     return frames[idx]
+
+
+def _render_chunk(spec: DataSpec, which: str, names: tuple[str, ...],
+                  hw: tuple[int, int]) -> list[np.ndarray]:
+    """Worker of :func:`preload_frames`: the frames of sequences ``names`` of a split."""
+    from dataclasses import replace
+
+    sub = replace(spec, train=names) if which == "train" else replace(spec, val=names)
+    return [load_images(s, np.arange(len(s.camera)), hw) for s in load_split(sub, which)]
+
+
+def preload_frames(cache: FrameCache, spec: DataSpec, which: str, sequences: list[Sequence],
+                   workers: int = 1, chunk: int = 4) -> None:
+    """Load every frame of ``sequences`` (split ``which`` of ``spec``, as :func:`load_split`
+    returned it) into ``cache``, with ``workers`` processes (1: here).
+
+    Each worker opens the split's sequences by name, as this process did, and renders and
+    resizes their frames; the frames do not depend on the number of workers. Workers are
+    started fresh (``spawn``), nothing is forked from a process that may hold torch threads.
+    """
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    if workers < 1:
+        raise ConfigError(f"load_workers must be >= 1, got {workers}")
+    todo = [(k, s) for k, s in enumerate(sequences)]
+    names = spec.train if which == "train" else spec.val
+    if workers == 1 or len(todo) <= chunk or len(names) != len(sequences):
+        for _, s in todo:
+            cache.frames(s)
+        return
+    chunks = [todo[i:i + chunk] for i in range(0, len(todo), chunk)]
+    ctx = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+        futures = [pool.submit(_render_chunk, spec, which, tuple(names[k] for k, _ in part),
+                               cache.hw) for part in chunks]
+        for part, fut in zip(chunks, futures, strict=True):
+            for (_, seq), frames in zip(part, fut.result(), strict=True):
+                cache.put(seq, frames)
+    log.info("frames of %d sequences loaded by %d processes", len(todo), workers)
 
 
 @dataclass
