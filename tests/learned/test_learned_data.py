@@ -142,15 +142,15 @@ def _maker(seqs, augment=None):
 def test_frame_cache_keeps_one_copy_and_lets_the_renderer_go():
     seq = simulate("euroc-like", 13, 2.0, resolution=(80, 60))
     loader = seq.camera.loader
-    loader(0)
-    assert loader._renderer is not None
     maker = _maker([seq])
     maker.lengths()
     frames = maker.cache.frames(seq)
     arrays = maker(0, np.random.default_rng(0))
     assert np.shares_memory(arrays.images, frames)  # the pass's frames are the cached ones
     assert not frames.flags.writeable
-    assert loader._renderer is None  # the world and its textures are no longer held
+    assert loader._renderer is None and not loader._memo  # no world or textures stay held
+    loader(0)
+    assert loader._renderer is not None  # (what rendering through the loader itself keeps)
     np.testing.assert_array_equal(arrays.images, prepare_sequence(seq, (32, 40)).images)
     picked = maker.cache.source_for(seq, seq)(np.array([4, 2, 7]))
     np.testing.assert_array_equal(picked, frames[[4, 2, 7]])

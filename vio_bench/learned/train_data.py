@@ -118,12 +118,9 @@ class FrameCache:
         """``(M, H, W) uint8`` every frame of ``base``."""
         key = id(base)
         if key not in self._frames:
-            imgs = load_images(base, np.arange(len(base.camera)), self.hw)
+            imgs = load_images(_throwaway_loader(base), np.arange(len(base.camera)), self.hw)
             imgs.setflags(write=False)
             self._frames[key] = (base, imgs)
-            release = getattr(base.camera.loader, "release", None)
-            if callable(release):  # the simulator's renderer: its world is not needed again
-                release()
         return self._frames[key][1]
 
     def put(self, base: Sequence, frames: np.ndarray) -> None:
@@ -144,6 +141,20 @@ class FrameCache:
             cached = self.frames(base)
             return lambda idx: _take(cached, np.asarray(idx))
         return lambda idx: load_images(seq, np.asarray(idx), self.hw)
+
+
+def _throwaway_loader(seq: Sequence) -> Sequence:
+    """``seq`` with a shallow copy of its frame loader, to render through once.
+
+    The simulator's loader builds a renderer (with its world's textures, ~10 MB) and a frame
+    memo on first use and keeps them; a copy leaves both behind (its pickled state holds
+    neither), so they go with the copy once the frames are cached instead of staying alive
+    for every training sequence. Other loaders copy to an equivalent loader.
+    """
+    import copy
+    from dataclasses import replace
+
+    return replace(seq, camera=replace(seq.camera, loader=copy.copy(seq.camera.loader)))
 
 
 def _take(frames: np.ndarray, idx: np.ndarray) -> np.ndarray:

@@ -125,13 +125,6 @@ class RenderedFrames:
         self._cache_checked = False
         return self._cache() is not None
 
-    def release(self) -> None:
-        """Drop the renderer (with its world's textures) and the frame memo; the next render
-        builds them again. For a reader that keeps the frames it needs elsewhere, such as the
-        training frame cache, which would otherwise hold every sequence's world in memory."""
-        self._renderer = None
-        self._memo.clear()
-
     def __call__(self, k: int) -> np.ndarray:
         """``(H, W) uint8`` image of frame ``k`` (read-only; the last few are memoised)."""
         k = int(k)
