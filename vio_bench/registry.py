@@ -1,4 +1,7 @@
-"""Estimator and dataset plugins: the Protocols and the registry objects that load them.
+"""Estimator and dataset plugins: the registry objects that load them, and the Dataset Protocol.
+
+The :class:`~vio_bench.estimator.protocol.Estimator` Protocol lives in the estimator SDK
+(:mod:`vio_bench.estimator`).
 
 Plugins register through entry points:
 
@@ -15,49 +18,30 @@ from __future__ import annotations
 
 import inspect
 import logging
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from dataclasses import dataclass
 from importlib.metadata import entry_points
 from typing import Any, Protocol, runtime_checkable
 
 from vio_bench.core.errors import PluginError
-from vio_bench.core.types import Estimate, Sequence
+from vio_bench.core.types import Sequence
+from vio_bench.estimator.protocol import Estimator
 
 log = logging.getLogger(__name__)
 
 ESTIMATOR_GROUP = "vio_bench.estimators"
 DATASET_GROUP = "vio_bench.datasets"
 
-
-@runtime_checkable
-class Estimator(Protocol):
-    """A VIO estimator.
-
-    ``run`` must be causal (the pose at time t uses no data after t), start from
-    ``seq.initial_state()`` unless a parameter says otherwise, and return one pose per camera
-    frame it processed (stamps in the IMU clock). It may raise
-    :class:`~vio_bench.core.errors.EstimatorFailure` with a reason; anything else it raises is
-    also recorded as a failure by the harness. Optional: ``reads_images = False`` for one that
-    never looks at the frames (the runner then prepares no frame cache for it), and
-    ``fingerprint(params) -> str`` when something besides ``version`` decides its results (a
-    learned estimator's weights): the results store reruns jobs whose rows were made with
-    another fingerprint (:mod:`vio_bench.runner.fingerprint`; default: ``version``), and
-    ``check_params(params)``, raising :class:`~vio_bench.core.errors.ConfigError` for parameter
-    values ``run`` would refuse: a sweep calls it with every job's parameters before any job
-    starts, so a typo fails the command instead of every job (values only, not files: a job
-    may run on another machine).
-    """
-
-    name: str
-    version: str
-
-    def default_params(self) -> dict[str, Any]:
-        """Parameters with their defaults; every key is settable with ``--param key=value``."""
-        ...
-
-    def run(self, seq: Sequence, params: Mapping[str, Any]) -> Estimate:
-        """Estimate the IMU trajectory ``T_W_I`` of ``seq``."""
-        ...
+__all__ = [
+    "DATASET_GROUP",
+    "ESTIMATOR_GROUP",
+    "Dataset",
+    "DatasetRegistry",
+    "Estimator",
+    "EstimatorRegistry",
+    "default_datasets",
+    "default_estimators",
+]
 
 
 @runtime_checkable

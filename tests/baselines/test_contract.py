@@ -33,7 +33,8 @@ from vio_bench.core import Estimate, Sequence, so3
 from vio_bench.datasets.export import NO_PERTURBATION, external_result_relpath
 from vio_bench.datasets.synthetic import simulate
 from vio_bench.datasets.tum import write_tum
-from vio_bench.registry import ESTIMATOR_GROUP, Estimator, default_estimators
+from vio_bench.estimator import Estimator
+from vio_bench.registry import ESTIMATOR_GROUP, default_estimators
 
 REGISTRY = default_estimators()
 NAMES = REGISTRY.names()

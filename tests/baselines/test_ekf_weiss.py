@@ -1,7 +1,7 @@
 """The Weiss-style error-state EKF and the ``ekf-weiss`` / ``ekf-weiss-calib`` estimators.
 
 The filter algebra is checked on in-code analytic trajectories
-(:class:`~vio_bench.baselines.common.analytic.SinusoidMotion`: exact IMU readings, plus white
+(:class:`~vio_bench.testing.analytic.SinusoidMotion`: exact IMU readings, plus white
 noise where stated) with synthetic noisy VO pose measurements made from the true motion
 through a known visual frame, scale, extrinsic and time offset. Jacobians are checked against
 finite differences. The estimators run on short simulated sequences (the long target runs
@@ -13,7 +13,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from vio_bench.baselines.common.analytic import SinusoidMotion
 from vio_bench.baselines.ekf_weiss import (
     DriftNoise,
     EkfWeiss,
@@ -28,6 +27,7 @@ from vio_bench.baselines.ekf_weiss.propagation import ImuNoiseDiag, propagate_in
 from vio_bench.core import se3
 from vio_bench.core.errors import ConfigError, EstimatorFailure
 from vio_bench.core.types import GRAVITY_W, ImuNoise
+from vio_bench.testing.analytic import SinusoidMotion
 
 G = np.asarray(GRAVITY_W)
 # a forward-looking camera on a MAV-like rig: z_C along x_I, small lever arm

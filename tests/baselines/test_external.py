@@ -14,7 +14,6 @@ import numpy as np
 import pytest
 
 from vio_bench import perturb
-from vio_bench.baselines.common.analytic import SinusoidMotion, analytic_sequence
 from vio_bench.baselines.external import External, candidate_paths, detect_format
 from vio_bench.core import se3, so3
 from vio_bench.core.errors import ConfigError, DataFormatError, EstimatorFailure
@@ -23,7 +22,8 @@ from vio_bench.core.types import GroundTruth, ImuSeries, Sequence
 from vio_bench.datasets.export import external_result_relpath, path_safe
 from vio_bench.datasets.kitti_files import write_kitti_poses
 from vio_bench.datasets.tum import write_tum
-from vio_bench.registry import Estimator
+from vio_bench.estimator import Estimator
+from vio_bench.testing.analytic import SinusoidMotion, analytic_sequence
 
 
 @pytest.fixture(scope="module")

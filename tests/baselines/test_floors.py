@@ -1,7 +1,7 @@
 """The floor estimators ``imu-only`` and ``zero-motion`` and the initial-state policy.
 
 Most sequences are made in code from closed-form motion with exact (noiseless) IMU readings
-and blank frames (:mod:`vio_bench.baselines.common.analytic`); one cross-check uses the
+and blank frames (:mod:`vio_bench.testing.analytic`); one cross-check uses the
 project simulator's noiseless IMU.
 """
 
@@ -12,13 +12,13 @@ import json
 import numpy as np
 import pytest
 
-from vio_bench.baselines.common.analytic import SinusoidMotion, analytic_sequence
-from vio_bench.baselines.common.initial import initialise
-from vio_bench.baselines.common.params import merge_params
 from vio_bench.baselines.imu_only import ImuOnly
 from vio_bench.baselines.zero_motion import ZeroMotion
 from vio_bench.core import ConfigError, EstimatorFailure, ImuSeries, so3
 from vio_bench.datasets.synthetic import simulate
+from vio_bench.estimator.initial import initialise
+from vio_bench.estimator.params import merge_params
+from vio_bench.testing.analytic import SinusoidMotion, analytic_sequence
 
 T0_NS = 1_000_000_000
 BG = np.array([0.01, -0.02, 0.005])

@@ -10,7 +10,6 @@ import pytest
 
 gtsam = pytest.importorskip("gtsam")
 
-from vio_bench.baselines.common.analytic import SinusoidMotion, analytic_sequence  # noqa: E402
 from vio_bench.baselines.frontend import (  # noqa: E402
     FrontendParams,
     TrackedFrame,
@@ -35,6 +34,7 @@ from vio_bench.core.events import ImuEvent, event_stream  # noqa: E402
 from vio_bench.core.trajectory import Trajectory  # noqa: E402
 from vio_bench.core.types import ImuNoise, ImuSeries, PinholeCamera  # noqa: E402
 from vio_bench.metrics import evaluate  # noqa: E402
+from vio_bench.testing.analytic import SinusoidMotion, analytic_sequence  # noqa: E402
 
 FAST_FE = {"keyframe_max_interval_s": 0.5, "keyframe_min_parallax_px": 20.0}
 

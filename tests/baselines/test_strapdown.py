@@ -7,7 +7,6 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from vio_bench.baselines.common.analytic import SinusoidMotion, analytic_sequence
 from vio_bench.baselines.common.integrator import StrapdownIntegrator
 from vio_bench.baselines.common.strapdown import (
     ImuBias,
@@ -20,6 +19,7 @@ from vio_bench.baselines.common.strapdown import (
     propagate_at,
 )
 from vio_bench.core import GRAVITY_W, ImuSeries, so3
+from vio_bench.testing.analytic import SinusoidMotion, analytic_sequence
 
 T0_NS = 1_000_000_000  # motion time 0 of analytic_sequence
 

@@ -49,12 +49,12 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from vio_bench.baselines.common.params import merge_params
 from vio_bench.core import se3
 from vio_bench.core.errors import ConfigError, DataFormatError, EstimatorFailure
 from vio_bench.core.trajectory import Trajectory
 from vio_bench.core.types import Estimate, Sequence
 from vio_bench.datasets.export import NO_PERTURBATION, path_safe, perturbation_of
+from vio_bench.estimator.params import merge_params
 
 log = logging.getLogger(__name__)
 

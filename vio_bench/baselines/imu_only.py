@@ -14,14 +14,14 @@ from typing import Any
 
 import numpy as np
 
-from vio_bench.baselines.common.initial import DEFAULT_INIT, check_init_mode, initialise
 from vio_bench.baselines.common.integrator import StrapdownIntegrator
-from vio_bench.baselines.common.output import PoseCollector, check_divergence
-from vio_bench.baselines.common.params import merge_params
 from vio_bench.baselines.common.strapdown import ImuBias, NavState
 from vio_bench.core.errors import ConfigError
 from vio_bench.core.events import FrameEvent, ImuEvent, event_stream
 from vio_bench.core.types import Estimate, Sequence
+from vio_bench.estimator.initial import DEFAULT_INIT, check_init_mode, initialise
+from vio_bench.estimator.output import PoseCollector, check_divergence
+from vio_bench.estimator.params import merge_params
 
 log = logging.getLogger(__name__)
 
@@ -47,7 +47,7 @@ class ImuOnly:
         Returns:
             - ``init`` (str, ``"groundtruth"``): initial-state policy, ``"groundtruth"`` (pose,
               velocity and biases at the first frame) or ``"groundtruth-pose-only"`` (pose;
-              zero velocity and biases). See :mod:`vio_bench.baselines.common.initial`.
+              zero velocity and biases). See :mod:`vio_bench.estimator.initial`.
             - ``max_position_m`` (float, ``1e6``): the run fails as diverged when the position
               gets farther than this from the initial position, m.
         """

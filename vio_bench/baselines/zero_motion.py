@@ -11,11 +11,11 @@ from typing import Any
 
 import numpy as np
 
-from vio_bench.baselines.common.initial import DEFAULT_INIT, check_init_mode, initialise
-from vio_bench.baselines.common.output import PoseCollector
-from vio_bench.baselines.common.params import merge_params
 from vio_bench.core.events import FrameEvent, event_stream
 from vio_bench.core.types import Estimate, Sequence
+from vio_bench.estimator.initial import DEFAULT_INIT, check_init_mode, initialise
+from vio_bench.estimator.output import PoseCollector
+from vio_bench.estimator.params import merge_params
 
 
 class ZeroMotion:
@@ -33,7 +33,7 @@ class ZeroMotion:
 
         Returns:
             - ``init`` (str, ``"groundtruth"``): initial-state policy (see
-              :mod:`vio_bench.baselines.common.initial`); only the pose matters here, so both
+              :mod:`vio_bench.estimator.initial`); only the pose matters here, so both
               modes give the same poses and differ only in the recorded initial state.
         """
         return {"init": DEFAULT_INIT}

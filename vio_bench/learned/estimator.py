@@ -2,7 +2,7 @@
 
 Each loads a checkpoint (default ``vio_bench/learned/checkpoints/<name>.pt`` with its model
 card ``<name>.json``; ``--param checkpoint=PATH`` selects another), starts from the initial
-state of the shared policy (:mod:`vio_bench.baselines.common.initial`) and consumes the
+state of the shared policy (:mod:`vio_bench.estimator.initial`) and consumes the
 sequence through the time-ordered event stream: at every frame after the start frame it runs
 one step of the network on the pair (previous frame, this frame) with every IMU sample since
 the previous frame, carrying the recurrent state, so it is causal by construction. By
@@ -26,12 +26,12 @@ from typing import Any
 
 import numpy as np
 
-from vio_bench.baselines.common.initial import DEFAULT_INIT, check_init_mode, initialise
-from vio_bench.baselines.common.output import PoseCollector, check_divergence
-from vio_bench.baselines.common.params import merge_params
 from vio_bench.core.errors import ConfigError, EstimatorFailure
 from vio_bench.core.events import FrameEvent, ImuEvent, event_stream
 from vio_bench.core.types import Estimate, Sequence
+from vio_bench.estimator.initial import DEFAULT_INIT, check_init_mode, initialise
+from vio_bench.estimator.output import PoseCollector, check_divergence
+from vio_bench.estimator.params import merge_params
 from vio_bench.learned.data import bias_vector, check_imu_bias_mode
 
 log = logging.getLogger(__name__)

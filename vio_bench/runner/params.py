@@ -1,97 +1,21 @@
-"""``--param est.key=value`` strings, coerced to the types of an estimator's default parameters.
+"""``--param est.key=value`` strings, resolved against the selected estimators' defaults.
 
-The type of a parameter is the type of its default: ``bool`` accepts ``true/false/yes/no/on/
-off/1/0``; ``int`` an integer (``"1e3"`` only if it is integral); ``float`` any finite number;
-``str`` the text as is; ``list``/``tuple`` a JSON list or comma-separated items, each coerced
-to the type of the default's first item; ``dict`` a JSON object; a ``None`` default accepts JSON
-(``null``, numbers, lists, ...) and otherwise keeps the text.
+Values are converted by the one ``KEY=VALUE`` grammar, :mod:`vio_bench.core.keyvalue`; this
+module adds the ``est.`` prefix and the per-estimator targeting.
 """
 
 from __future__ import annotations
 
-import json
-import math
 from collections.abc import Iterable, Mapping
 from typing import Any
 
 from vio_bench.core.errors import ConfigError
+from vio_bench.core.keyvalue import coerce_value, split_key_value
 
-_TRUE = {"true", "yes", "on", "1"}
-_FALSE = {"false", "no", "off", "0"}
+__all__ = ["SEED_PARAM", "coerce_value", "effective_params", "resolve_params", "split_param"]
 
 #: A parameter the runner sets itself from the job's seed.
 SEED_PARAM = "seed"
-
-
-def coerce_value(text: str, default: Any, key: str = "value") -> Any:
-    """Convert ``text`` to the type of ``default``.
-
-    Raises:
-        ConfigError: naming ``key``, the text and the expected type.
-    """
-
-    def bad(expected: str) -> ConfigError:
-        return ConfigError(f"parameter '{key}': cannot read '{text}' as {expected}")
-
-    s = text.strip()
-    if isinstance(default, bool):
-        low = s.lower()
-        if low in _TRUE:
-            return True
-        if low in _FALSE:
-            return False
-        raise bad("a boolean (true/false)")
-    if isinstance(default, int):
-        try:
-            return int(s)
-        except ValueError:
-            try:
-                f = float(s)
-            except ValueError:
-                raise bad("an integer") from None
-            if not f.is_integer():
-                raise bad("an integer") from None
-            return int(f)
-    if isinstance(default, float):
-        try:
-            f = float(s)
-        except ValueError:
-            raise bad("a number") from None
-        if not math.isfinite(f):
-            raise bad("a finite number")
-        return f
-    if isinstance(default, str):
-        return text
-    if isinstance(default, list | tuple):
-        if s.startswith("["):
-            try:
-                items = json.loads(s)
-            except json.JSONDecodeError as exc:
-                raise bad(f"a JSON list ({exc.msg})") from None
-            if default:  # JSON items of the wrong type go through the text path
-                items = [v if type(v) is type(default[0])
-                         else coerce_value(json.dumps(v), default[0], key) for v in items]
-            return list(items)
-        parts = [p.strip() for p in s.split(",") if p.strip()]
-        if default:
-            return [coerce_value(p, default[0], key) for p in parts]
-        return parts
-    if isinstance(default, dict):
-        try:
-            value = json.loads(s)
-        except json.JSONDecodeError as exc:
-            raise bad(f"a JSON object ({exc.msg})") from None
-        if not isinstance(value, dict):
-            raise bad("a JSON object")
-        return value
-    if default is None:
-        try:
-            return json.loads(s)
-        except json.JSONDecodeError:
-            return text
-    raise ConfigError(
-        f"parameter '{key}': default of type {type(default).__name__} cannot be set from text"
-    )
 
 
 def split_param(item: str) -> tuple[str | None, str, str]:
@@ -99,10 +23,8 @@ def split_param(item: str) -> tuple[str | None, str, str]:
 
     The estimator prefix ends at the first dot; keys themselves may contain no ``=``.
     """
-    name, sep, value = item.partition("=")
-    if not sep or not name.strip():
-        raise ConfigError(f"--param '{item}': expected est.key=value or key=value")
-    est, dot, key = name.strip().partition(".")
+    name, value = split_key_value(item, "--param")
+    est, dot, key = name.partition(".")
     if dot:
         if not est or not key:
             raise ConfigError(f"--param '{item}': expected est.key=value")

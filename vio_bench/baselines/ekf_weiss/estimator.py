@@ -38,9 +38,6 @@ from typing import Any
 
 import numpy as np
 
-from vio_bench.baselines.common.initial import DEFAULT_INIT, check_init_mode, initialise
-from vio_bench.baselines.common.output import PoseCollector
-from vio_bench.baselines.common.params import merge_params
 from vio_bench.baselines.ekf_weiss.filter import DriftNoise, HealthLimits, WeissEkf
 from vio_bench.baselines.ekf_weiss.ground import ground_distance, up_in_camera
 from vio_bench.baselines.ekf_weiss.lie import log3
@@ -52,6 +49,9 @@ from vio_bench.core import se3, so3
 from vio_bench.core.errors import ConfigError
 from vio_bench.core.events import FrameEvent, ImuEvent, event_stream
 from vio_bench.core.types import Estimate, Sequence
+from vio_bench.estimator.initial import DEFAULT_INIT, check_init_mode, initialise
+from vio_bench.estimator.output import PoseCollector
+from vio_bench.estimator.params import merge_params
 
 log = logging.getLogger(__name__)
 
@@ -122,7 +122,7 @@ class EkfWeiss:
 
         Returns:
             - ``init`` (``"groundtruth"``): initial-state policy
-              (:mod:`vio_bench.baselines.common.initial`).
+              (:mod:`vio_bench.estimator.initial`).
             - ``imu_noise_scale`` (1.0): factor on the calibration's IMU noise sigmas.
             - ``vo_sigma_pos_m`` (0.03), ``vo_sigma_rot_deg`` (0.5): VO pose noise, metres
               (times the scale, in VO units) and degrees.

@@ -23,14 +23,14 @@ from typing import Any
 
 import numpy as np
 
-from vio_bench.baselines.common.initial import Initialisation, check_init_mode, initialise
-from vio_bench.baselines.common.output import PoseCollector
-from vio_bench.baselines.common.params import merge_params
 from vio_bench.baselines.gtsam_vio.imu import effective_noise
 from vio_bench.baselines.gtsam_vio.params import default_params, params_doc, split_params
 from vio_bench.baselines.gtsam_vio.pipeline import VioPipeline
 from vio_bench.core.events import FrameEvent, ImuEvent, event_stream
 from vio_bench.core.types import Calibration, Estimate, PinholeCamera, Sequence
+from vio_bench.estimator.initial import Initialisation, check_init_mode, initialise
+from vio_bench.estimator.output import PoseCollector
+from vio_bench.estimator.params import merge_params
 
 log = logging.getLogger(__name__)
 

@@ -11,9 +11,9 @@ from collections.abc import Mapping
 from dataclasses import asdict, dataclass, fields
 from typing import Any
 
-from vio_bench.baselines.common.initial import DEFAULT_INIT
 from vio_bench.baselines.frontend.params import FrontendParams
 from vio_bench.core.errors import ConfigError
+from vio_bench.estimator.initial import DEFAULT_INIT
 
 ROBUST_KERNELS = ("huber", "cauchy", "none")
 

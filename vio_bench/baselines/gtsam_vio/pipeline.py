@@ -13,7 +13,6 @@ from dataclasses import replace
 
 import numpy as np
 
-from vio_bench.baselines.common.output import check_divergence
 from vio_bench.baselines.frontend import (
     FeatureTracker,
     FrontendParams,
@@ -25,6 +24,7 @@ from vio_bench.baselines.gtsam_vio.imu import ImuClock
 from vio_bench.baselines.gtsam_vio.params import BackendParams
 from vio_bench.core.errors import EstimatorFailure
 from vio_bench.core.types import Calibration, InitialState
+from vio_bench.estimator.output import check_divergence
 
 
 class VioPipeline:

@@ -23,14 +23,14 @@ from typing import Any
 
 import numpy as np
 
-from vio_bench.baselines.common.initial import DEFAULT_INIT, check_init_mode, initialise
-from vio_bench.baselines.common.output import PoseCollector
-from vio_bench.baselines.common.params import merge_params
 from vio_bench.baselines.vo_mono.params import build_vo, check_vo_params, vo_default_params
 from vio_bench.core import se3
 from vio_bench.core.errors import EstimatorFailure
 from vio_bench.core.events import FrameEvent, event_stream
 from vio_bench.core.types import Estimate, Sequence
+from vio_bench.estimator.initial import DEFAULT_INIT, check_init_mode, initialise
+from vio_bench.estimator.output import PoseCollector
+from vio_bench.estimator.params import merge_params
 
 log = logging.getLogger(__name__)
 
@@ -55,7 +55,7 @@ class VoMono:
 
         Returns:
             - ``init`` (str, ``"groundtruth"``): initial-state policy (see
-              :mod:`vio_bench.baselines.common.initial`); gives the pose held before the
+              :mod:`vio_bench.estimator.initial`); gives the pose held before the
               first session.
             - ``vo_*``: odometry tuning (:class:`~vio_bench.baselines.vo_mono.odometry.VoParams`).
             - ``frontend_*``: feature tracker tuning
