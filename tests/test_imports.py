@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
+REPO_ROOT = Path(__file__).resolve().parents[1]
 HEAVY = ("torch", "gtsam", "cv2", "matplotlib", "dask")
 
 
@@ -30,17 +32,15 @@ def test_core_imports_nothing_else_of_the_project():
     assert out.stdout.strip() == "[]", out.stdout
 
 
-def test_lower_layers_never_reach_up_into_the_runner_or_the_cli():
-    """Imports go one way: core <- perturb, metrics, datasets, baselines <- runner <- cli."""
-    from pathlib import Path
-
-    root = Path(__file__).resolve().parents[1] / "vio_bench"
-    offenders = []
-    for layer in ("core", "datasets", "metrics", "perturb", "baselines", "learned"):
-        for path in sorted((root / layer).rglob("*.py")):
-            text = path.read_text(encoding="utf-8")
-            for needle in ("vio_bench.runner", "vio_bench.cli", "vio_bench.reports",
-                           "from vio_bench import runner", "from vio_bench import cli"):
-                if needle in text:
-                    offenders.append(f"{path.relative_to(root)}: {needle}")
-    assert offenders == []
+def test_import_contracts_hold():
+    """The contracts of pyproject.toml's [tool.importlinter]: no cycle between modules or
+    packages, and none of the directions DESIGN.md forbids (core imports nothing above it;
+    data knows no harness; the estimator families never import each other; reports read the
+    store)."""
+    lint = Path(sys.executable).with_name("lint-imports")
+    if not lint.exists():
+        pytest.fail("lint-imports is not installed (the dev extra has import-linter)")
+    out = subprocess.run([str(lint), "--no-cache"], capture_output=True, text=True,
+                         cwd=REPO_ROOT)
+    assert out.returncode == 0, out.stdout[-4000:] + out.stderr[-2000:]
+    assert "0 broken" in out.stdout

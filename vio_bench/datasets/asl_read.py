@@ -153,7 +153,7 @@ def _exported_platform(seq_dir: Path) -> dict[str, Any]:
     sidecar keeps the source's meta; the ASL files have no field for it), else nothing.
     An unreadable sidecar is reported and ignored: the sensor data do not depend on it."""
     from vio_bench.core.errors import DataFormatError
-    from vio_bench.datasets.export import META_FILE, read_export_meta
+    from vio_bench.datasets.export_meta import META_FILE, read_export_meta
 
     if not (seq_dir / META_FILE).is_file():
         return {}
