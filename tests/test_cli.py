@@ -65,12 +65,11 @@ def test_cli_defaults_match_the_library():
         (["run", "--estimators", "zero-motion", "--sequences", "x", "--param",
           "zero-motion.nope=1"], "error: --param 'zero-motion.nope=1'"),
         (["table", "calibration", "--results", "{tmp}"], "error: no results store"),
-        (["table", "speed", "--results", "{tmp}"], "error: "),
         (["eval", "--ref", "{tmp}/a.txt", "--est", "{tmp}/b.txt"], "error: "),
-        (["eval", "--ref", "{tmp}/a.txt", "--est", "{tmp}/b.txt", "--align", "affine"],
-         "error: --align 'affine'"),
+        (["eval", "{tmp}/a.txt", "{tmp}/b.txt"], "error: "),
         (["data", "info", "{tmp}/nowhere"], "error: "),
-        (["data", "make", "kitti", "--out", "{tmp}/x"], "error: cannot make 'kitti'"),
+        (["estimators", "--name", "no-such-estimator"],
+         "error: unknown estimator 'no-such-estimator'; known: "),
     ],
 )
 def test_bad_input_is_one_error_line_and_exit_2(tmp_path, args, message):
@@ -78,6 +77,37 @@ def test_bad_input_is_one_error_line_and_exit_2(tmp_path, args, message):
     assert result.exit_code == 2, result.output
     lines = [ln for ln in result.output.splitlines() if ln.strip()]
     assert len(lines) == 1 and lines[0].startswith(message), result.output
+    assert "Traceback" not in result.output
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["table", "speed", "--results", "{tmp}"], "'speed' is not one of 'calibration'"),
+        (["table", "sync", "--format", "docx"], "'docx' is not one of 'md'"),
+        (["eval", "a.txt", "b.txt", "--align", "affine"], "'affine' is not one of 'posyaw'"),
+        (["eval", "a.txt", "b.txt", "--delta-unit", "s", "--delta", "1"],
+         "'s' is not one of 'frames', 'm'"),
+        (["eval", "a.txt", "b.txt", "--delta-unit", "m"], "--delta-unit needs --delta"),
+        (["eval", "a.txt", "--ref", "a.txt", "b.txt"], "too many files with --ref a.txt"),
+        (["eval", "a.txt"], "missing the estimate"),
+        (["eval"], "missing the reference and the estimate"),
+        (["estimators", "--format", "yaml"], "'yaml' is not one of 'text', 'json'"),
+        (["data", "make", "kitti", "--out", "{tmp}/x"], "'kitti' is not one of 'synthetic'"),
+        (["data", "make", "synthetic", "--out", "{tmp}/x", "--preset", "tum-like"],
+         "'tum-like' is not one of 'euroc-like', 'kitti-like'"),
+        (["data", "info", "x", "--format", "csv"], "'csv' is not one of 'text', 'json'"),
+        (["data", "export", "x", "--out", "{tmp}/x", "--format", "kitti"],
+         "'kitti' is not one of 'euroc', 'tum'"),
+        (["run", "--jobs", "0"], "Invalid value for '--jobs'"),
+        (["nosuchcommand"], "No such command"),
+    ],
+)
+def test_bad_usage_exits_2_with_clicks_message(tmp_path, args, message):
+    result = invoke(*[a.replace("{tmp}", str(tmp_path)) for a in args])
+    assert result.exit_code == 2, result.output
+    flat = " ".join(result.output.replace("│", " ").split())
+    assert message in flat, result.output
     assert "Traceback" not in result.output
 
 

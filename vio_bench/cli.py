@@ -3,15 +3,25 @@
 Heavy modules (numpy, the runner, estimators, Dask) are imported inside the commands, so
 ``vio-bench --help`` starts instantly. A :class:`~vio_bench.core.errors.VioBenchError` (bad
 input) is printed as one ``error:`` line and exits with status 2, without a traceback.
+
+Exit status (:data:`EXIT_CODES_HELP`, also in ``docs/cli.md``): 0 done (failed estimator runs
+are results), 1 some job's input failed (``run``) or a folder has errors (``data check``),
+2 bad usage or bad input, 130 interrupted.
+
+Options with a fixed set of values are ``StrEnum`` choices, so ``--help`` lists them and a
+wrong value is a usage error. The lists are written out here, not imported, to keep start-up
+light; ``tests/test_cli_choices.py`` checks they equal the library's.
 """
 
 from __future__ import annotations
 
 import json
 import logging
+import math
 import sys
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
+from enum import StrEnum
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -22,18 +32,113 @@ import typer
 DEFAULT_DATASET = "synthetic:euroc-like"
 DEFAULT_RESULTS = Path("vio-bench-results")
 DEFAULT_TIMEOUT_S = 3600.0
+EXIT_OK = 0
+EXIT_INPUT_FAILED = 1
 EXIT_BAD_INPUT = 2
+EXIT_INTERRUPTED = 130
+
+EXIT_CODES_HELP = (
+    "Exit status:\n\n"
+    f"{EXIT_OK}: done. A run whose estimators failed on some jobs is done: failures are "
+    "results.\n\n"
+    f"{EXIT_INPUT_FAILED}: run: some job's input failed (fix it and run again). data check: "
+    "the folder has errors.\n\n"
+    f"{EXIT_BAD_INPUT}: bad usage or bad input; the message says what is wrong.\n\n"
+    f"{EXIT_INTERRUPTED}: interrupted (Ctrl-C). A run resumes when started again."
+)
+
+
+class TableKind(StrEnum):
+    """Robustness tables (``vio_bench.reports.tables``)."""
+
+    CALIBRATION = "calibration"
+    SYNC = "sync"
+    TRANSLATION = "translation"
+
+
+class TableFormat(StrEnum):
+    """Table output formats."""
+
+    MD = "md"
+    CSV = "csv"
+    CSV_NUM = "csv-num"
+    TEX = "tex"
+    HTML = "html"
+
+
+class OutputFormat(StrEnum):
+    """Output of ``estimators``, ``eval`` and ``data info``."""
+
+    TEXT = "text"
+    JSON = "json"
+
+
+class AlignChoice(StrEnum):
+    """Trajectory alignments (``vio_bench.metrics.Alignment``)."""
+
+    POSYAW = "posyaw"
+    SE3 = "se3"
+    SIM3 = "sim3"
+    NONE = "none"
+
+
+class DeltaUnitChoice(StrEnum):
+    """Unit of the RPE step ``--delta``, as evo's ``--delta_unit f|m``."""
+
+    FRAMES = "frames"
+    M = "m"
+
+
+class ExportFormat(StrEnum):
+    """Layouts ``data export`` writes (``vio_bench.datasets.export``)."""
+
+    EUROC = "euroc"
+    TUM = "tum"
+
+
+class MakeKind(StrEnum):
+    """What ``data make`` makes."""
+
+    SYNTHETIC = "synthetic"
+
+
+class SyntheticPreset(StrEnum):
+    """Simulator presets (``vio_bench.datasets.synthetic.PRESETS``)."""
+
+    EUROC_LIKE = "euroc-like"
+    KITTI_LIKE = "kitti-like"
+
 
 app = typer.Typer(
     name="vio-bench",
     help="Benchmark visual-inertial odometry under calibration and synchronisation "
     "perturbations.",
+    epilog=EXIT_CODES_HELP,
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
 )
-data_app = typer.Typer(help="Make and inspect datasets.", no_args_is_help=True)
+data_app = typer.Typer(help="Make and inspect datasets.", no_args_is_help=True,
+                       epilog=EXIT_CODES_HELP)
 app.add_typer(data_app, name="data")
+
+
+def _print_version(value: bool) -> None:
+    if value:
+        from importlib.metadata import version
+
+        typer.echo(f"vio-bench {version('vio-bench')}")
+        raise typer.Exit(EXIT_OK)
+
+
+@app.callback()
+def _root(
+    version: Annotated[bool, typer.Option("--version", callback=_print_version,
+                                          is_eager=True,
+                                          help="Print the installed version and exit.")]
+    = False,
+) -> None:
+    """Benchmark visual-inertial odometry under calibration and synchronisation perturbations."""
 
 
 @contextmanager
@@ -70,20 +175,24 @@ def run(
     dataset: Annotated[str, typer.Option(help="Dataset spec NAME[:ARG], e.g. "
                                          "synthetic:euroc-like or euroc:/data/euroc.")]
     = DEFAULT_DATASET,
-    sequences: Annotated[str | None, typer.Option(help="Comma-separated sequence names "
-                                                  "(default: all of the dataset).")] = None,
-    estimators: Annotated[str | None, typer.Option(help="Comma-separated estimator names "
-                                                   "(default: all registered).")] = None,
+    sequences: Annotated[str | None, typer.Option(help="Comma-separated sequence names.",
+                                                  show_default="all of the dataset")] = None,
+    estimators: Annotated[str | None, typer.Option(
+        help="Comma-separated estimator names (see vio-bench estimators).",
+        show_default="every registered one that runs by default")] = None,
     perturb: Annotated[str | None, typer.Option(help="Fixed perturbation, e.g. rot=10deg,dt=5ms"
-                                                " (combined with every sweep value).")] = None,
+                                                " (combined with every sweep value).",
+                                                show_default="none")] = None,
     sweep: Annotated[list[str] | None, typer.Option(
         help="KEY=V1,V2,..UNIT, e.g. rot=0,5,10,15deg. Repeat for a grid (cartesian "
-        "product); run again into the same results for separate sweeps.")] = None,
+        "product); run again into the same results for separate sweeps.",
+        show_default="none")] = None,
     seeds: Annotated[int, typer.Option(help="Seeds 0..N-1 per setting.", min=1)] = 1,
     seed_list: Annotated[str | None, typer.Option(help="Explicit seeds, e.g. 0,3,7 "
-                                                  "(instead of --seeds).")] = None,
-    jobs: Annotated[int | None, typer.Option(help="Concurrent jobs (default: CPU cores).",
-                                             min=1)] = None,
+                                                  "(instead of --seeds).",
+                                                  show_default="from --seeds")] = None,
+    jobs: Annotated[int | None, typer.Option(help="Concurrent jobs.", min=1,
+                                             show_default="CPU cores")] = None,
     executor: Annotated[str, typer.Option(help="local, dask (a local cluster) or "
                                           "dask://HOST:PORT.")] = "local",
     results: Annotated[Path, typer.Option(help="Results folder.")] = DEFAULT_RESULTS,
@@ -91,7 +200,7 @@ def run(
     = DEFAULT_TIMEOUT_S,
     param: Annotated[list[str] | None, typer.Option(
         help="Estimator parameter EST.KEY=VALUE (or KEY=VALUE for every estimator that has "
-        "it); repeatable.")] = None,
+        "it); repeatable.", show_default="the estimators' defaults")] = None,
     rerun_failed: Annotated[bool, typer.Option(help="Run failed jobs again.")] = False,
     keep_stale: Annotated[bool, typer.Option(
         help="Keep stored rows made by another version of an estimator (or other weights of "
@@ -105,7 +214,8 @@ def run(
     frame_cache: Annotated[bool, typer.Option(
         help="Render each simulated sequence's frames once into the on-disk cache before the "
         "jobs run (instead of in every job).")] = True,
-    verbose: Annotated[bool, typer.Option("--verbose", "-v", help="Log more.")] = False,
+    verbose: Annotated[bool, typer.Option("--verbose", "-v", help="Log more.",
+                                          show_default="off")] = False,
 ) -> None:
     """Run estimators x sequences x perturbations x seeds into the results store."""
     _setup_logging(verbose)
@@ -203,23 +313,29 @@ class _ProgressPrinter:
 
 @app.command()
 def table(
-    kind: Annotated[str, typer.Argument(help="calibration, sync or translation.")],
+    kind: Annotated[TableKind, typer.Argument(
+        help="The metric against camera-IMU rotation error (calibration), time offset "
+        "(sync) or extrinsic translation error (translation).")],
     results: Annotated[Path, typer.Option(help="Results folder or .sqlite file.")]
     = DEFAULT_RESULTS,
-    format: Annotated[str, typer.Option("--format", "-f", help="md, csv, csv-num (numeric "
-                                        "mean/std/n columns), tex or html.")] = "md",
+    format: Annotated[TableFormat, typer.Option("--format", "-f", help="Output format; "
+                                                "csv-num has numeric mean/std/n columns.")]
+    = TableFormat.MD,
     metric: Annotated[str, typer.Option(help="Metric key, e.g. ate_posyaw, ate_se3, "
                                         "are_posyaw_deg.")] = "ate_posyaw",
-    dataset: Annotated[str | None, typer.Option(help="Only this dataset spec.")] = None,
+    dataset: Annotated[str | None, typer.Option(
+        help="Only this dataset spec (needed when the store holds several).",
+        show_default="the one dataset with runs for this table")] = None,
     precision: Annotated[int, typer.Option(help="Decimals.", min=0, max=9)] = 2,
-    output: Annotated[Path | None, typer.Option("--output", "-o", help="Write to a file.")]
-    = None,
+    output: Annotated[Path | None, typer.Option("--output", "-o", help="Write to a file.",
+                                                show_default="stdout")] = None,
 ) -> None:
     """Print a robustness table (mean ± std over seeds and sequences, FAILS) from the store."""
     with _bad_input():
         from vio_bench.reports.tables import build_table, render
 
-        text = render(build_table(results, kind, metric, dataset), format, precision)
+        text = render(build_table(results, kind.value, metric, dataset), format.value,
+                      precision)
     if output is not None:
         output.write_text(text, encoding="utf-8")
         typer.echo(f"wrote {output}")
@@ -229,27 +345,25 @@ def table(
 
 @app.command(name="estimators")
 def list_estimators(
-    format: Annotated[str, typer.Option("--format", "-f", help="text or json.")] = "text",
+    name: Annotated[str | None, typer.Option("--name", help="Show only this estimator.",
+                                             show_default="all")] = None,
+    format: Annotated[OutputFormat, typer.Option("--format", "-f", help="Output format.")]
+    = OutputFormat.TEXT,
 ) -> None:
-    """List the registered estimators with their versions and default parameters."""
+    """List the registered estimators: version, source, parameters with defaults and meaning."""
     with _bad_input():
         from vio_bench.core.errors import ConfigError
         from vio_bench.registry import default_estimators
 
-        if format not in ("text", "json"):
-            raise ConfigError(f"--format '{format}': expected text or json")
         reg = default_estimators()
-        info = []
-        for name in reg.names():
-            try:
-                est = reg.create(name)
-                info.append({"name": name, "version": str(est.version),
-                             "params": dict(est.default_params()), "source": reg.source(name)})
-            except Exception as exc:  # one broken plugin must not hide the others
-                info.append({"name": name, "error": f"{type(exc).__name__}: {exc}",
-                             "source": reg.source(name)})
-    if format == "json":
-        typer.echo(json.dumps(info, indent=2, default=str))
+        if name is not None and name not in reg:
+            raise ConfigError(f"unknown estimator '{name}'; known: "
+                              f"{', '.join(reg.names()) or 'none'}")
+        by_default = set(reg.default_names())
+        info = [_estimator_info(reg, n, n in by_default)
+                for n in ([name] if name is not None else reg.names())]
+    if format is OutputFormat.JSON:
+        typer.echo(_json_text(info))
         return
     if not info:
         typer.echo("no estimators registered")
@@ -257,30 +371,79 @@ def list_estimators(
         if "error" in e:
             typer.echo(f"{e['name']}  (cannot load: {e['error']})")
             continue
-        typer.echo(f"{e['name']} {e['version']}  [{e['source']}]")
-        for k, v in e["params"].items():
-            typer.echo(f"    {k} = {v!r}")
+        default = "" if e["run_by_default"] else "  (runs only when named)"
+        typer.echo(f"{e['name']} {e['version']}  [{e['source']}]{default}")
+        pairs = [(f"{k} = {v!r}", e["descriptions"].get(k, "")) for k, v in e["params"].items()]
+        width = max((len(kv) for kv, d in pairs if d), default=0)
+        for kv, desc in pairs:
+            typer.echo(f"    {kv:<{width}}  {desc}" if desc else f"    {kv}")
+
+
+def _estimator_info(reg: Any, name: str, run_by_default: bool) -> dict[str, Any]:
+    """What ``vio-bench estimators`` shows of one registered estimator."""
+    try:
+        est = reg.create(name)
+        params = dict(est.default_params())
+    except Exception as exc:  # one broken plugin must not hide the others
+        return {"name": name, "error": f"{type(exc).__name__}: {exc}",
+                "source": reg.source(name), "run_by_default": run_by_default}
+    return {"name": name, "version": str(est.version), "source": reg.source(name),
+            "run_by_default": run_by_default, "params": params,
+            "descriptions": _param_descriptions(est, params)}
+
+
+def _param_descriptions(est: Any, params: Mapping[str, Any]) -> dict[str, str]:
+    """The optional ``describe_params()`` hook's meanings of ``params`` (empty without it)."""
+    describe = getattr(est, "describe_params", None)
+    if describe is None:
+        return {}
+    try:
+        described = describe()
+    except Exception as exc:  # a broken hook must not hide the parameters
+        logging.getLogger(__name__).warning("%s: describe_params() raised %s: %s",
+                                            est.name, type(exc).__name__, exc)
+        return {}
+    if not isinstance(described, Mapping):
+        return {}
+    return {str(k): str(v) for k, v in described.items() if k in params}
 
 
 @app.command(name="eval")
 def eval_files(
-    ref: Annotated[Path, typer.Option(help="Reference trajectory (TUM, EuRoC csv, KITTI).")],
-    est: Annotated[Path, typer.Option(help="Estimated trajectory (TUM, EuRoC csv, KITTI).")],
-    align: Annotated[str, typer.Option(help="posyaw, se3, sim3 or none.")] = "posyaw",
-    format: Annotated[str, typer.Option("--format", "-f", help="text or json.")] = "text",
+    ref_arg: Annotated[Path | None, typer.Argument(
+        metavar="REF", help="Reference trajectory (TUM, EuRoC csv, KITTI), or --ref.",
+        show_default=False)] = None,
+    est_arg: Annotated[Path | None, typer.Argument(
+        metavar="EST", help="Estimated trajectory (TUM, EuRoC csv, KITTI), or --est.",
+        show_default=False)] = None,
+    ref: Annotated[Path | None, typer.Option("--ref", help="Reference trajectory, instead of "
+                                             "REF.", show_default=False)] = None,
+    est: Annotated[Path | None, typer.Option("--est", help="Estimated trajectory, instead of "
+                                             "EST.", show_default=False)] = None,
+    align: Annotated[AlignChoice, typer.Option(help="Alignment of the estimate.")]
+    = AlignChoice.POSYAW,
+    delta: Annotated[float | None, typer.Option(
+        help="Also the RPE over consecutive pairs DELTA apart (evo_rpe --delta).",
+        show_default="no delta RPE", min=0.0)] = None,
+    delta_unit: Annotated[DeltaUnitChoice | None, typer.Option(
+        help="Unit of --delta: frames or m of the estimate's path (evo_rpe --delta_unit f|m).",
+        show_default="frames")] = None,
+    format: Annotated[OutputFormat, typer.Option("--format", "-f", help="Output format; json "
+                                                 "writes null for an undefined metric.")]
+    = OutputFormat.TEXT,
 ) -> None:
-    """Evaluate one estimated trajectory file against a reference file."""
+    """Evaluate one estimated trajectory file against a reference file (vio-bench eval REF EST)."""
+    ref_path, est_path = _eval_paths(ref_arg, est_arg, ref, est)
+    if delta_unit is not None and delta is None:
+        raise typer.BadParameter("--delta-unit needs --delta", param_hint="'--delta-unit'")
     with _bad_input():
-        from vio_bench.core.errors import ConfigError
         from vio_bench.runner.trajio import evaluate_files
 
-        if align not in ("posyaw", "se3", "sim3", "none"):
-            raise ConfigError(f"--align '{align}': expected posyaw, se3, sim3 or none")
-        if format not in ("text", "json"):
-            raise ConfigError(f"--format '{format}': expected text or json")
-        out = evaluate_files(ref, est, align)
-    if format == "json":
-        typer.echo(json.dumps(out, indent=2, default=_json_number))
+        unit = "meters" if delta_unit is DeltaUnitChoice.M else "frames"
+        out = evaluate_files(ref_path, est_path, align.value, rpe_delta=delta,
+                             rpe_delta_unit=unit)
+    if format is OutputFormat.JSON:
+        typer.echo(_json_text(out))
         return
     r, e = out["reference"], out["estimate"]
     typer.echo(f"reference {r['path']} ({r['format']}, {r['poses']} poses)")
@@ -289,10 +452,57 @@ def eval_files(
     width = max(len(k) for k in out["metrics"])
     for k, v in out["metrics"].items():
         typer.echo(f"{k:<{width}}  {v:.6g}" if isinstance(v, float) else f"{k:<{width}}  {v}")
+    rpe = out.get("rpe_delta")
+    if rpe is not None:
+        typer.echo(f"RPE over delta = {rpe['delta']:g} {rpe['unit']} ({rpe['pairs']} pairs)")
+        for key, label in (("trans_m", "translation, m"), ("rot_deg", "rotation, deg")):
+            stats = "  ".join(f"{k} {v:.6g}" for k, v in rpe[key].items())
+            typer.echo(f"  {label:<15} {stats}")
 
 
-def _json_number(v: Any) -> Any:
-    return float(v) if hasattr(v, "__float__") else str(v)
+def _eval_paths(ref_arg: Path | None, est_arg: Path | None, ref: Path | None,
+                est: Path | None) -> tuple[Path, Path]:
+    """The reference and estimate files: ``--ref``/``--est``, and the positional files fill
+    the ones not given as options, in order (``eval REF EST``, ``eval --ref REF EST``)."""
+    files: dict[str, Path | None] = {"--ref": ref, "--est": est}
+    free = [flag for flag, path in files.items() if path is None]
+    positional = [p for p in (ref_arg, est_arg) if p is not None]
+    if len(positional) > len(free):
+        taken = ", ".join(f"{flag} {path}" for flag, path in files.items() if path is not None)
+        raise typer.BadParameter(
+            f"{' '.join(map(str, positional))}: too many files with {taken}; give the "
+            "reference and the estimate once each, as REF EST or as --ref/--est",
+            param_hint="'REF EST'")
+    files.update(zip(free, positional, strict=False))
+    missing = [flag for flag, path in files.items() if path is None]
+    if missing:
+        what = " and ".join({"--ref": "the reference", "--est": "the estimate"}[m]
+                            for m in missing)
+        raise typer.BadParameter(f"missing {what}; give REF EST or --ref/--est",
+                                 param_hint="'REF EST'")
+    return files["--ref"], files["--est"]  # type: ignore[return-value]
+
+
+def _json_text(obj: Any) -> str:
+    """``obj`` as strict JSON text: non-finite numbers become ``null``, at any depth."""
+    return json.dumps(_json_safe(obj), indent=2, allow_nan=False)
+
+
+def _json_safe(v: Any) -> Any:
+    """``v`` with numpy values as Python ones, NaN/inf as ``None`` and other objects as text."""
+    if v is None or isinstance(v, bool | int | str):
+        return v
+    if isinstance(v, float):
+        return v if math.isfinite(v) else None
+    if isinstance(v, Mapping):
+        return {str(k): _json_safe(x) for k, x in v.items()}
+    if isinstance(v, list | tuple):
+        return [_json_safe(x) for x in v]
+    if hasattr(v, "tolist"):  # numpy scalars and arrays
+        return _json_safe(v.tolist())
+    if hasattr(v, "__float__"):
+        return _json_safe(float(v))
+    return str(v)
 
 
 @app.command()
@@ -392,27 +602,24 @@ def _key_values(items: list[str], flag: str) -> list[tuple[str, Any]]:
 
 @data_app.command("make")
 def data_make(
-    kind: Annotated[str, typer.Argument(help="What to make: synthetic.")],
+    kind: Annotated[MakeKind, typer.Argument(help="What to make: a simulated sequence.")],
     out: Annotated[Path, typer.Option(help="Sequence folder to write (EuRoC ASL layout).")],
-    preset: Annotated[str, typer.Option(help="euroc-like or kitti-like.")] = "euroc-like",
+    preset: Annotated[SyntheticPreset, typer.Option(help="Simulator preset.")]
+    = SyntheticPreset.EUROC_LIKE,
     seed: Annotated[int, typer.Option(help="Simulator seed.")] = 0,
-    duration: Annotated[float | None, typer.Option(help="Duration in seconds "
-                                                   "(default: the preset's test split's).")]
+    duration: Annotated[float | None, typer.Option(help="Duration in seconds.",
+                                                   show_default="the preset's test split's")]
     = None,
     overwrite: Annotated[bool, typer.Option(help="Write into an existing folder.")] = False,
 ) -> None:
     """Simulate a sequence and write it in the EuRoC ASL layout."""
     with _bad_input():
-        from vio_bench.core.errors import ConfigError
-
-        if kind != "synthetic":
-            raise ConfigError(f"cannot make '{kind}'; only 'synthetic' is supported")
         from vio_bench.datasets.euroc import write_euroc
         from vio_bench.datasets.synthetic import get_preset, simulate
 
         if duration is None:
-            duration = get_preset(preset).splits["test"].duration_s
-        path = write_euroc(simulate(preset, seed=seed, duration_s=duration), out,
+            duration = get_preset(preset.value).splits["test"].duration_s
+        path = write_euroc(simulate(preset.value, seed=seed, duration_s=duration), out,
                            overwrite=overwrite)
     typer.echo(f"wrote {path}")
 
@@ -421,7 +628,8 @@ def data_make(
 def data_info(
     target: Annotated[str, typer.Argument(help="An EuRoC folder, or a dataset spec with a "
                                           "sequence: NAME[:ARG]/SEQUENCE.")],
-    format: Annotated[str, typer.Option("--format", "-f", help="text or json.")] = "text",
+    format: Annotated[OutputFormat, typer.Option("--format", "-f", help="Output format.")]
+    = OutputFormat.TEXT,
 ) -> None:
     """Describe a sequence: rates, gaps, calibration, time sync, ground-truth coverage."""
     with _bad_input():
@@ -429,8 +637,8 @@ def data_info(
         from vio_bench.datasets.resolve import load_sequence
 
         info = sequence_info(load_sequence(target))
-    if format == "json":
-        typer.echo(json.dumps(info, indent=2, default=_json_number))
+    if format is OutputFormat.JSON:
+        typer.echo(_json_text(info))
     else:
         typer.echo(format_info(info))
 
@@ -441,7 +649,8 @@ def report(
     = DEFAULT_RESULTS,
     out: Annotated[Path, typer.Option(help="Report folder to write.")] = Path("report"),
     training_logs: Annotated[Path | None, typer.Option(help="Folder of training-curve CSVs "
-                                                       "(f2f/se3/joint).")] = None,
+                                                       "(f2f/se3/joint).",
+                                                       show_default="none")] = None,
     metric: Annotated[str, typer.Option(help="Metric key of the tables.")] = "ate_posyaw",
     svg: Annotated[bool, typer.Option(help="Also write SVG figures.")] = False,
     check: Annotated[bool, typer.Option(help="Render index.html in headless Chromium, save "
@@ -465,9 +674,11 @@ def data_export(
     source: Annotated[str, typer.Argument(help="An EuRoC folder, or NAME[:ARG]/SEQUENCE, "
                                           "e.g. synthetic:euroc-like/test-0.")],
     out: Annotated[Path, typer.Option(help="Folder to write.")],
-    format: Annotated[str, typer.Option("--format", "-f", help="euroc or tum.")] = "euroc",
+    format: Annotated[ExportFormat, typer.Option("--format", "-f", help="Layout to write.")]
+    = ExportFormat.EUROC,
     perturb: Annotated[str | None, typer.Option(help="Perturbation applied before writing, "
-                                                "e.g. rot=10deg,dt=5ms.")] = None,
+                                                "e.g. rot=10deg,dt=5ms.",
+                                                show_default="none")] = None,
     seed: Annotated[int, typer.Option(help="Seed of the perturbation draws.")] = 0,
     overwrite: Annotated[bool, typer.Option(help="Write into an existing folder.")] = False,
 ) -> None:
@@ -475,7 +686,7 @@ def data_export(
     with _bad_input():
         from vio_bench.datasets.export import export_sequence, read_export_meta
 
-        path = export_sequence(source, out, fmt=format, perturb=perturb, seed=seed,
+        path = export_sequence(source, out, fmt=format.value, perturb=perturb, seed=seed,
                                overwrite=overwrite)
         result_at = read_export_meta(path).get("external_result")
     typer.echo(f"wrote {path}")
@@ -489,7 +700,10 @@ def data_check(
     path: Annotated[Path, typer.Argument(help="An ASL/EuRoC sequence folder (or the "
                                          "dataset spec euroc:PATH / tumvi:PATH).")],
 ) -> None:
-    """Lint a sequence folder: rates, gaps, stamps, overlap, units, calibration."""
+    """Lint a sequence folder: rates, gaps, stamps, overlap, units, calibration.
+
+    Exits with status 1 when a finding is an error (warnings alone: 0).
+    """
     with _bad_input():
         from vio_bench.datasets.check import check_sequence_folder, format_findings
 

@@ -85,17 +85,28 @@ def load_trajectory(path: str | Path, fmt: str | None = None) -> Any:
 
 
 def evaluate_files(reference: str | Path, estimate: str | Path,
-                   alignment: str = "posyaw") -> dict[str, Any]:
+                   alignment: str = "posyaw", *, rpe_delta: float | None = None,
+                   rpe_delta_unit: str = "frames") -> dict[str, Any]:
     """Metrics of an estimate file against a reference file (formats detected).
 
     Args:
         reference: ground-truth trajectory file.
         estimate: estimated trajectory file.
         alignment: ``posyaw``, ``se3``, ``sim3`` or ``none``.
+        rpe_delta: also the evo-style RPE over consecutive pairs this far apart
+            (:func:`~vio_bench.metrics.rpe.rpe_delta`); ``None``: not computed.
+        rpe_delta_unit: ``"frames"`` or ``"meters"`` (of the aligned estimate's path, as evo).
 
     Returns:
         ``{"reference": {...}, "estimate": {...}, "alignment": .., "metrics": {...}}`` with the
-        files' formats and pose counts and the ``metrics.evaluate`` row.
+        files' formats and pose counts and the ``metrics.evaluate`` row; with ``rpe_delta``
+        also ``"rpe_delta": {"delta", "unit", "pairs", "trans_m": {..}, "rot_deg": {..}}``,
+        the statistics (``rmse``, ``mean``, ``median``, ``std``, ``min``, ``max``) of the
+        translation (m) and rotation (deg) errors. The pairs are taken on the estimate
+        matched with the reference as ``evaluate`` matches them, after the same alignment.
+
+    Raises:
+        MetricError: as ``metrics.evaluate``; or ``rpe_delta`` gives no pair.
     """
     from vio_bench.metrics import evaluate
 
@@ -103,9 +114,37 @@ def evaluate_files(reference: str | Path, estimate: str | Path,
     ref = load_trajectory(reference, ref_fmt)
     est = load_trajectory(estimate, est_fmt)
     metrics = evaluate(est, ref, alignment=alignment)
-    return {
+    out: dict[str, Any] = {
         "reference": {"path": str(reference), "format": ref_fmt, "poses": len(ref)},
         "estimate": {"path": str(estimate), "format": est_fmt, "poses": len(est)},
         "alignment": alignment,
         "metrics": metrics,
+    }
+    if rpe_delta is not None:
+        out["rpe_delta"] = _rpe_delta_summary(est, ref, alignment, rpe_delta, rpe_delta_unit)
+    return out
+
+
+def _rpe_delta_summary(est: Any, ref: Any, alignment: str, delta: float,
+                       unit: str) -> dict[str, Any]:
+    """The evo-style RPE of ``est`` against ``ref`` as plain numbers (see ``evaluate_files``)."""
+    from dataclasses import asdict
+
+    from vio_bench.metrics import DeltaUnit, associate, rpe_delta
+
+    u = DeltaUnit.parse(unit)
+    if u is DeltaUnit.FRAMES and float(delta).is_integer():
+        delta = int(delta)
+    else:
+        delta = float(delta)
+    pair = associate(est, ref)  # the association evaluate() uses by default
+    res = rpe_delta(pair.estimate, pair.reference, delta, u, alignment=alignment)
+    stats = {k: asdict(s) for k, s in (("trans_m", res.trans), ("rot_deg", res.rot))}
+    for s in stats.values():
+        del s["n"]
+    return {
+        "delta": delta,
+        "unit": u.value,
+        "pairs": int(res.pairs.shape[0]),
+        **stats,
     }
