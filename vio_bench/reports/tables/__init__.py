@@ -1,0 +1,59 @@
+"""Robustness tables from the results store: estimators x perturbation size, mean ± std.
+
+The kinds (:mod:`.kinds`, one declaration each):
+
+- ``calibration``: columns are the camera-IMU rotation errors present (degrees); a job
+  counts when its perturbation is ``rot`` alone or ``none`` (0°). The paper's Table 1 layout
+  (0, 5, 10, 15°) is :data:`STANDARD_COLUMNS` ``["calibration"]``.
+- ``sync``: columns are the camera time offsets present (milliseconds), then ``unsync``; a job
+  counts when its perturbation is ``dt`` alone, ``unsync`` alone or ``none`` (0 ms).
+- ``translation``: columns are the camera-IMU translation errors present (centimetres); a job
+  counts when its perturbation is ``trans`` alone or ``none`` (0 cm).
+
+The pieces: :mod:`.kinds` (which perturbation is a column), :mod:`.query` (rows from the
+store, one per experiment), :mod:`.stats` (a cell's mean ± std, counts and FAILS rule),
+:mod:`.table` (the table as data) and :mod:`.render` (``md``, ``csv``, ``csv-num``, ``tex``,
+``html``).
+"""
+
+from vio_bench.reports.tables.kinds import (
+    BY_NAME,
+    DECLARED_KINDS,
+    PERTURBATION_NAMES,
+    STANDARD_COLUMNS,
+    TABLE_KINDS,
+    Column,
+    TableKind,
+    column_of,
+    table_kind,
+)
+from vio_bench.reports.tables.query import build_table, table_datasets
+from vio_bench.reports.tables.render import FORMATS, render, tex_escape
+from vio_bench.reports.tables.stats import FAILS, MISSING, Cell
+from vio_bench.reports.tables.table import Table, metric_unit
+
+#: The kinds' names (the same as :data:`TABLE_KINDS`).
+KINDS = TABLE_KINDS
+
+__all__ = [
+    "BY_NAME",
+    "DECLARED_KINDS",
+    "FAILS",
+    "FORMATS",
+    "KINDS",
+    "MISSING",
+    "PERTURBATION_NAMES",
+    "STANDARD_COLUMNS",
+    "TABLE_KINDS",
+    "Cell",
+    "Column",
+    "Table",
+    "TableKind",
+    "build_table",
+    "column_of",
+    "metric_unit",
+    "render",
+    "table_datasets",
+    "table_kind",
+    "tex_escape",
+]
