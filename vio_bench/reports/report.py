@@ -35,6 +35,7 @@ from vio_bench.core.errors import ConfigError, VioBenchError
 from vio_bench.reports import figures as figs
 from vio_bench.reports.summary import render_summary, summarise
 from vio_bench.reports.tables import (
+    DECLARED_KINDS,
     KINDS,
     PERTURBATION_NAMES,
     Table,
@@ -46,9 +47,7 @@ from vio_bench.reports.tables import (
 log = logging.getLogger(__name__)
 
 TABLES_DIR, FIGURES_DIR = "tables", "figures"
-TABLE_NAMES = {"calibration": "Calibration robustness (Table 1 layout)",
-               "sync": "Time-synchronisation robustness",
-               "translation": "Extrinsic translation robustness"}
+TABLE_NAMES = {k.name: k.section_title for k in DECLARED_KINDS}
 
 
 @dataclass(frozen=True)
