@@ -1,0 +1,116 @@
+"""The weights a training run starts from: random, a pretrained encoder or a whole checkpoint.
+
+``init_encoder`` loads the encoder of a flow-pretraining checkpoint
+(:mod:`vio_bench.learned.flow_pretrain`) or of a FlowNetS file
+(:mod:`vio_bench.learned.flownet_import`). ``init_weights`` loads a whole VINet/VNet
+checkpoint of the same architecture; a model that only adds a zero-initialised head
+(:data:`ADDED_HEAD_FIELDS`) may start from one without it.
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+from vio_bench.core.errors import ConfigError
+
+log = logging.getLogger(__name__)
+
+# model fields that only add a zero-initialised head: ``--init-weights`` may start from a
+# model without it (the head then starts at zero and the rest is loaded)
+ADDED_HEAD_FIELDS = ("gyro_align", "align_gain")
+# model fields that only add zero-initialised input weights (the far frame's channel)
+ADDED_INPUT_FIELDS = ("far_frame_gap", "far_gain")
+
+
+def start_record(init_encoder: str | None, init_weights: str | None) -> dict[str, str | None]:
+    """How a model card names the weights a run started from: each file's name and SHA-256,
+    not its path (a card travels with the weights; a path means something on one machine)."""
+    from vio_bench.learned.checkpoint import file_sha256
+
+    rec: dict[str, str | None] = {}
+    for key, path in (("init_encoder", init_encoder), ("init_weights", init_weights)):
+        rec[key] = Path(path).name if path else None
+        rec[f"{key}_sha256"] = file_sha256(Path(path)) if path else None
+    return rec
+
+
+def initialise_weights(model, init_encoder: str | None, init_weights: str | None) -> str:
+    """Load the start weights into ``model`` (a :class:`~vio_bench.learned.model.VINet`).
+
+    Args:
+        model: the fresh model, changed in place.
+        init_encoder: an encoder file, or ``None``.
+        init_weights: a whole checkpoint, or ``None`` (not both).
+
+    Returns:
+        where the weights came from, as the card's ``init_encoder_source`` records it:
+        ``random``, ``flow-pretrain``, ``flownets`` or ``checkpoint``.
+    """
+    if init_encoder:
+        return load_encoder(model, init_encoder)
+    if init_weights:
+        return load_whole(model, init_weights)
+    return "random"
+
+
+def load_whole(model, path: str) -> str:
+    """Load every weight of checkpoint ``path`` into ``model``.
+
+    Raises:
+        ConfigError: a checkpoint of another architecture.
+    """
+    from vio_bench.learned.checkpoint import load_checkpoint
+    from vio_bench.learned.model import with_far_channel
+
+    source, _ = load_checkpoint(path)
+    diff = sorted(k for k, v in model.cfg.to_dict().items() if source.cfg.to_dict().get(k) != v)
+    if set(diff) - set(ADDED_HEAD_FIELDS) - set(ADDED_INPUT_FIELDS):
+        raise ConfigError(f"init_weights {path}: a different model (fields differ: "
+                          f"{', '.join(diff)}); start it with the same preset, kind and "
+                          f"--model options")
+    far_diff = [k for k in diff if k in ADDED_INPUT_FIELDS]
+    if far_diff:  # from a model without the far frame: its channel starts at zero
+        if source.cfg.far_frame_gap != 0:
+            raise ConfigError(f"init_weights {path}: a far-frame model whose "
+                              f"{', '.join(far_diff)} differ from this model's; start from "
+                              f"the same far-frame settings or from a model without them")
+        diff = [k for k in diff if k not in ADDED_INPUT_FIELDS]
+        state = with_far_channel(source.state_dict(), model.encoder, "encoder.")
+        log.info("init_weights %s: the far-frame input channel starts at zero", path)
+    else:
+        state = source.state_dict()
+    if diff:  # a model without the gyro alignment: every weight but the new head's
+        if source.cfg.gyro_align != "none":
+            raise ConfigError(f"init_weights {path}: its gyro_align '{source.cfg.gyro_align}' "
+                              f"differs from this model's '{model.cfg.gyro_align}'")
+        missing, unexpected = model.load_state_dict(state, strict=False)
+        if unexpected or any(not k.startswith("align_head.") for k in missing):
+            raise ConfigError(f"init_weights {path}: weights do not match "
+                              f"(missing {missing}, unexpected {unexpected})")
+        log.info("init_weights %s: every weight but the new gyro alignment head", path)
+        return "checkpoint"
+    model.load_state_dict(state)
+    return "checkpoint"
+
+
+def load_encoder(model, path: str) -> str:
+    """Load the encoder of a flow-pretraining checkpoint or of a FlowNetS file.
+
+    Raises:
+        ConfigError: a missing file or an encoder of another shape.
+    """
+    from vio_bench.learned.checkpoint import card_path, read_card
+
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError(f"init_encoder: file not found: {p}")
+    if card_path(p).is_file() and read_card(p).get("kind") == "flow":
+        from vio_bench.learned.flow_pretrain import load_pretrained_encoder
+
+        load_pretrained_encoder(model.encoder, p)
+        return "flow-pretrain"
+    from vio_bench.learned.flownet_import import import_flownet
+
+    import_flownet(model.encoder, p, model.cfg)
+    return "flownets"
