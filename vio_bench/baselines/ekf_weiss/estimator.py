@@ -42,72 +42,29 @@ from vio_bench.baselines.ekf_weiss.filter import DriftNoise, HealthLimits, Weiss
 from vio_bench.baselines.ekf_weiss.ground import ground_distance, up_in_camera
 from vio_bench.baselines.ekf_weiss.lie import log3
 from vio_bench.baselines.ekf_weiss.nonholonomic import cross_basis_in_camera
+from vio_bench.baselines.ekf_weiss.params import (
+    FORWARD_AXES,
+    FilterParams,
+    default_params,
+    param_docs,
+    split_params,
+)
 from vio_bench.baselines.ekf_weiss.propagation import ImuNoiseDiag
 from vio_bench.baselines.ekf_weiss.state import NominalState, StateLayout
-from vio_bench.baselines.vo_mono.params import build_vo, check_vo_params, vo_default_params
+from vio_bench.baselines.vo_mono.params import build_vo, check_vo_params
 from vio_bench.core import se3, so3
 from vio_bench.core.errors import ConfigError
 from vio_bench.core.events import FrameEvent, ImuEvent, event_stream
 from vio_bench.core.types import Estimate, Sequence
-from vio_bench.estimator.initial import DEFAULT_INIT, check_init_mode, initialise
+from vio_bench.estimator.initial import check_init_mode, initialise
 from vio_bench.estimator.output import PoseCollector
 from vio_bench.estimator.params import merge_params
 
 log = logging.getLogger(__name__)
 
-_FILTER_DEFAULTS: dict[str, Any] = {
-    "init": DEFAULT_INIT,
-    "imu_noise_scale": 1.0,
-    "vo_sigma_pos_m": 0.03,
-    "vo_sigma_rot_deg": 0.5,
-    "vo_sigma_pos_rel": 0.05,
-    "gate_chi2": 40.0,
-    "max_consecutive_rejects": 10,
-    "scale_rw_rel": 0.01,
-    "kf_scale_drift_rel": 0.1,
-    "kf_rot_drift_deg": 0.1,
-    "kf_pos_drift_m": 0.01,
-    "vw_rot_rw_deg": 0.1,
-    "vw_pos_rw_m": 0.01,
-    "init_sigma_pos_m": 0.01,
-    "init_sigma_vel_mps": 0.05,
-    "init_sigma_att_deg": 0.5,
-    "init_sigma_gyro_bias": 0.0001,
-    "init_sigma_accel_bias": 0.05,
-    "reanchor_interval_s": 1.0,
-    "anchor_sigma_scale_rel": 0.2,
-    "anchor_min_baseline_m": 0.05,
-    "max_pos_sigma_m": 100.0,
-    "max_vel_sigma_mps": 20.0,
-    "max_att_sigma_deg": 45.0,
-    "min_scale_ratio": 0.05,
-    "vo_gyro_aided": False,
-    "motion_constraint": "auto",
-    "vehicle_forward_axis": "auto",
-    "nhc_sigma_mps": 0.1,
-    "ground_height": "auto",
-    "ground_sigma_rel": 0.2,
-    "ground_height_rw_m": 0.001,
-    "ground_gate_chi2": 9.0,
-    "ground_min_points": 5,
-    "ground_inlier_rel": 0.03,
-}
-
-_MOTION_CONSTRAINTS = ("auto", "none", "nonholonomic")
-_GROUND_MODES = ("auto", "none", "estimated")
-_AXES = {f"{sign}{name}": (1.0 if sign == "" else -1.0) * np.eye(3)[k]
-         for k, name in enumerate("xyz") for sign in ("", "-")}
-
-_CALIB_DEFAULTS: dict[str, Any] = {
-    "calib_sigma_rot_deg": 10.0,
-    "calib_sigma_trans_m": 0.05,
-    "calib_sigma_td_ms": 50.0,
-    "calib_rot_rw_deg": 0.0,
-    "calib_trans_rw_m": 0.0,
-    "calib_td_rw_ms": 0.0,
-    "init_sigma_gyro_bias": 0.0003,
-    "nhc_sigma_mps": 0.4,
-}
+# unit vector of each IMU axis a vehicle may drive along (vehicle_forward_axis)
+_AXES = {a: (-1.0 if a.startswith("-") else 1.0) * np.eye(3)["xyz".index(a[-1])]
+         for a in FORWARD_AXES}
 
 
 class EkfWeiss:
@@ -118,90 +75,18 @@ class EkfWeiss:
     calibrates = False
 
     def default_params(self) -> dict[str, Any]:
-        """Parameters and their defaults.
-
-        Returns:
-            - ``init`` (``"groundtruth"``): initial-state policy
-              (:mod:`vio_bench.estimator.initial`).
-            - ``imu_noise_scale`` (1.0): factor on the calibration's IMU noise sigmas.
-            - ``vo_sigma_pos_m`` (0.03), ``vo_sigma_rot_deg`` (0.5): VO pose noise, metres
-              (times the scale, in VO units) and degrees.
-            - ``vo_sigma_pos_rel`` (0.05): position noise growing with the distance moved
-              since the visual frame was anchored (added in quadrature to
-              ``vo_sigma_pos_m``): odometry errors grow with the distance, so a fixed sigma
-              would trust the 10 m a car drives in a second as much as a MAV's 1 m (0 turns
-              it off; on ``kitti-like`` validation and spare seeds it halved the heading
-              drift, 0.13 -> 0.06 deg/100 m, and lowered the KITTI error from 0.81 to 0.60 %
-              on average; unperturbed ``euroc-like`` ATE stayed within 1 %, at ``rot=10deg`` it rose
-              by 4 %).
-            - ``gate_chi2`` (40): a pose whose squared Mahalanobis distance (6 dof) exceeds
-              this is rejected; ``max_consecutive_rejects`` (10) rejections in a row restart
-              the visual frame (and loosen the scale) at the current pose.
-            - ``reanchor_interval_s`` (1.0): period of re-anchoring the visual frame.
-            - ``kf_scale_drift_rel`` (0.1), ``kf_rot_drift_deg`` (0.1), ``kf_pos_drift_m``
-              (0.01): drift added to the scale (relative), and to the visual frame's rotation
-              and position, at every VO keyframe.
-            - ``scale_rw_rel`` (0.01 /sqrt(s)), ``vw_rot_rw_deg`` (0.1 deg/sqrt(s)),
-              ``vw_pos_rw_m`` (0.01 m/sqrt(s)): continuous random walks of the same states.
-            - ``init_sigma_pos_m`` (0.01), ``init_sigma_vel_mps`` (0.05),
-              ``init_sigma_att_deg`` (0.5), ``init_sigma_gyro_bias`` (0.0001 rad/s),
-              ``init_sigma_accel_bias`` (0.05 m/s^2): initial sigmas around the initial
-              state (the gyro-bias sigma, ~20 deg/h, is of the order of a MEMS IMU's in-run
-              bias instability; a looser one lets the odometry's correlated rotation errors
-              pull the bias, which on ``kitti-like`` doubled the heading drift; with
-              ``init="groundtruth-pose-only"`` velocity and biases start at zero and their
-              sigmas are raised to at least 1 m/s, 0.01 rad/s and 0.2 m/s^2).
-            - ``anchor_sigma_scale_rel`` (0.2): prior sigma of a session's scale;
-              ``anchor_min_baseline_m`` (0.05): the IMU-propagated baseline needed before a
-              session's scale is set.
-            - ``max_pos_sigma_m`` (100), ``max_vel_sigma_mps`` (20), ``max_att_sigma_deg``
-              (45), ``min_scale_ratio`` (0.05): divergence limits — covariance blow-up, and
-              scale collapse (scale below this fraction, or above its inverse, of the value
-              the session was anchored with).
-            - ``vo_gyro_aided`` (False): seed the tracker with the filter's camera rotation.
-            - ``motion_constraint`` (``"auto"``): ``"nonholonomic"`` fuses, once per frame,
-              a wheeled vehicle's constraint that its IMU velocity has no component across
-              the forward axis (:mod:`~vio_bench.baselines.ekf_weiss.nonholonomic`);
-              ``"auto"`` does so when the dataset declares the platform a ground vehicle
-              (``kitti-like``, KITTI; :meth:`~vio_bench.core.types.Sequence.vehicle_forward_axis`),
-              ``"none"`` never. ``vehicle_forward_axis`` (``"auto"``: the declared one):
-              ``x``, ``-x``, ``y``, ``-y``, ``z`` or ``-z`` of the IMU frame.
-              ``nhc_sigma_mps`` (0.1; ``ekf-weiss-calib`` 0.4): the constraint's noise per
-              component, m/s, chosen on the ``kitti-like`` validation sequences (0.05 /
-              0.1 / 0.2 / 0.4: mean KITTI error 0.35 / 0.25 / 0.27 / 0.34 %, 0.59 %
-              without; ``ekf-weiss-calib`` at 0.05 / 0.1 / 0.2 / 0.4 / 0.8: 0.93 / 0.82 /
-              0.69 / 0.60 / 0.64 %, 0.77 % without: a tight constraint also pulls its
-              extrinsic rotation and time offset). It has to cover side slip and, in
-              turns, the lever arm from the rear axle (``omega x r``).
-            - ``ground_height`` (``"auto"``): ``"estimated"`` fuses, once per frame, the
-              camera's distance above the road points the odometry located the frame with,
-              as ``lambda`` times the camera's height above the ground, a state that starts
-              unknown (:mod:`~vio_bench.baselines.ekf_weiss.ground`): a scale memory for a
-              vehicle on flat ground. ``"auto"`` does so for a declared ground vehicle (as
-              ``motion_constraint``), ``"none"`` never. ``ground_sigma_rel`` (0.2):
-              noise of each distance as a fraction of it, chosen on the ``kitti-like``
-              validation sequences (0.03 / 0.1 / 0.2 / 0.4: mean KITTI error 0.249 / 0.243 /
-              0.237 / 0.240 %, 0.254 % without; ``ekf-weiss-calib`` at 0.1 / 0.2 / 0.4:
-              0.39 / 0.37 / 0.38 %, 0.60 % without); it is far above a single
-              distance's scatter (about 1.5 %) because consecutive frames share their road
-              points. ``ground_height_rw_m`` (0.001 m/sqrt(s)): random walk of the height
-              (load, suspension); ``ground_gate_chi2`` (9): a distance whose squared
-              Mahalanobis distance exceeds this is skipped; ``ground_min_points`` (5),
-              ``ground_inlier_rel`` (0.03): the road cluster's size and width.
-            - ``vo_*``, ``frontend_*``: odometry and tracker tuning (as in ``vo-mono``).
-            - ``ekf-weiss-calib`` only: ``calib_sigma_rot_deg`` (10), ``calib_sigma_trans_m``
-              (0.05), ``calib_sigma_td_ms`` (50): prior sigmas of the extrinsic rotation,
-              translation and time offset; ``calib_rot_rw_deg``, ``calib_trans_rw_m``,
-              ``calib_td_rw_ms`` (0): their random walks per sqrt(s); the initial gyro-bias
-              sigma stays 0.0003 rad/s (with the extrinsic rotation free, 0.0001 raised the
-              reference run's ``euroc-like`` ATE at 5/10/15° from 0.20/0.22/0.25 to
-              0.23/0.30/0.41 m).
+        """Parameters and their defaults, in this order: the filter's
+        (:class:`~vio_bench.baselines.ekf_weiss.params.FilterParams`); for
+        ``ekf-weiss-calib`` the calibration's
+        (:class:`~vio_bench.baselines.ekf_weiss.params.CalibParams`); the odometry's
+        ``vo_*`` and ``frontend_*`` (as in ``vo-mono``). :meth:`describe_params` says what
+        each means, with its unit.
         """
-        out = dict(_FILTER_DEFAULTS)
-        if self.calibrates:
-            out.update(_CALIB_DEFAULTS)
-        out.update(vo_default_params())
-        return out
+        return default_params(self.calibrates)
+
+    def describe_params(self) -> dict[str, str]:
+        """``key -> meaning [unit]`` for every key of :meth:`default_params`."""
+        return param_docs(self.calibrates)
 
     def check_params(self, params: Mapping[str, Any]) -> dict[str, Any]:
         """The defaults merged with ``params``, checked.
@@ -210,34 +95,10 @@ class EkfWeiss:
             ConfigError: an unknown key or an invalid value.
         """
         p = merge_params(self.default_params(), params, self.name)
-        for key in ("vo_sigma_pos_m", "vo_sigma_rot_deg", "gate_chi2", "imu_noise_scale"):
-            if not p[key] > 0:
-                raise ConfigError(f"{self.name}: parameter '{key}' must be > 0, got {p[key]}")
-        if p["motion_constraint"] not in _MOTION_CONSTRAINTS:
-            raise ConfigError(f"{self.name}: parameter 'motion_constraint' must be one of "
-                              f"{', '.join(_MOTION_CONSTRAINTS)}, got {p['motion_constraint']!r}")
-        if p["vehicle_forward_axis"] != "auto" and p["vehicle_forward_axis"] not in _AXES:
-            raise ConfigError(f"{self.name}: parameter 'vehicle_forward_axis' must be 'auto' or "
-                              f"an IMU axis ({', '.join(_AXES)}), got "
-                              f"{p['vehicle_forward_axis']!r}")
-        if not p["nhc_sigma_mps"] > 0:
-            raise ConfigError(f"{self.name}: parameter 'nhc_sigma_mps' must be > 0, got "
-                              f"{p['nhc_sigma_mps']}")
-        if p["ground_height"] not in _GROUND_MODES:
-            raise ConfigError(f"{self.name}: parameter 'ground_height' must be one of "
-                              f"{', '.join(_GROUND_MODES)}, got {p['ground_height']!r}")
-        for key in ("ground_sigma_rel", "ground_gate_chi2", "ground_inlier_rel"):
-            if not p[key] > 0:
-                raise ConfigError(f"{self.name}: parameter '{key}' must be > 0, got {p[key]}")
-        if not p["ground_height_rw_m"] >= 0:
-            raise ConfigError(f"{self.name}: parameter 'ground_height_rw_m' must be >= 0, got "
-                              f"{p['ground_height_rw_m']}")
-        if not (isinstance(p["ground_min_points"], int) and p["ground_min_points"] >= 3):
-            raise ConfigError(f"{self.name}: parameter 'ground_min_points' must be an integer "
-                              f">= 3, got {p['ground_min_points']!r}")
-        if not p["vo_sigma_pos_rel"] >= 0:
-            got = p["vo_sigma_pos_rel"]
-            raise ConfigError(f"{self.name}: parameter 'vo_sigma_pos_rel' must be >= 0, got {got}")
+        try:
+            split_params(p, self.calibrates)
+        except ConfigError as exc:
+            raise ConfigError(f"{self.name}: {exc}") from None
         check_init_mode(p["init"])
         check_vo_params(p)
         return p
@@ -277,7 +138,7 @@ class EkfWeissCalib(EkfWeiss):
     calibrates = True
 
 
-def _constraint_basis(seq: Sequence, p: Mapping[str, Any], T_I_C: np.ndarray
+def _constraint_basis(seq: Sequence, p: FilterParams, T_I_C: np.ndarray
                       ) -> np.ndarray | None:
     """The non-holonomic constraint's basis in the camera frame, or ``None`` when it is off.
 
@@ -286,11 +147,11 @@ def _constraint_basis(seq: Sequence, p: Mapping[str, Any], T_I_C: np.ndarray
             the dataset or given as ``vehicle_forward_axis``.
     """
     declared = seq.vehicle_forward_axis()
-    mode = p["motion_constraint"]
+    mode = p.motion_constraint
     if mode == "none" or (mode == "auto" and declared is None):
         return None
-    if p["vehicle_forward_axis"] != "auto":
-        forward = _AXES[p["vehicle_forward_axis"]]
+    if p.vehicle_forward_axis != "auto":
+        forward = _AXES[p.vehicle_forward_axis]
     elif declared is not None:
         forward = declared
     else:
@@ -303,17 +164,19 @@ def _constraint_basis(seq: Sequence, p: Mapping[str, Any], T_I_C: np.ndarray
 class _Run:
     """One run of the estimator over one sequence (keeps the loop's state together)."""
 
-    def __init__(self, est: EkfWeiss, seq: Sequence, p: dict[str, Any]) -> None:
-        """``p``: parameters checked by :meth:`EkfWeiss.check_params`."""
-        self.est, self.seq, self.p = est, seq, p
-        self.init = initialise(seq, p["init"])
-        self.ground = p["ground_height"] == "estimated" or (
-            p["ground_height"] == "auto" and seq.vehicle_forward_axis() is not None
+    def __init__(self, est: EkfWeiss, seq: Sequence, merged: dict[str, Any]) -> None:
+        """``merged``: the flat parameters checked by :meth:`EkfWeiss.check_params`."""
+        self.est, self.seq = est, seq
+        self.p, self.calib_p = split_params(merged, est.calibrates)
+        p = self.p
+        self.init = initialise(seq, p.init)
+        self.ground = p.ground_height == "estimated" or (
+            p.ground_height == "auto" and seq.vehicle_forward_axis() is not None
         )
         self.layout = StateLayout(calib=est.calibrates, ground=self.ground)
         self.T_I_C_nom = np.asarray(seq.calib.T_I_C)
         self.ekf = self._make_filter()
-        self.vo = build_vo(seq, p)
+        self.vo = build_vo(seq, merged)
         self.nhc_basis = _constraint_basis(seq, p, self.T_I_C_nom)
         self.n_ground = self.n_ground_rejected = 0
         self.history: dict[int, np.ndarray] = {}  # frame index -> estimated T_W_C
@@ -336,23 +199,24 @@ class _Run:
             P0[s, s] = np.eye(s.stop - s.start) * sigma**2
 
         s_v, s_bg, s_ba = (
-            p["init_sigma_vel_mps"], p["init_sigma_gyro_bias"], p["init_sigma_accel_bias"]
+            p.init_sigma_vel_mps, p.init_sigma_gyro_bias, p.init_sigma_accel_bias
         )
         if self.init.mode != "groundtruth":  # velocity and biases were not given
             s_v, s_bg, s_ba = max(s_v, 1.0), max(s_bg, 0.01), max(s_ba, 0.2)
-        block(L.P, p["init_sigma_pos_m"])
+        block(L.P, p.init_sigma_pos_m)
         block(L.V, s_v)
-        block(L.TH, np.radians(p["init_sigma_att_deg"]))
+        block(L.TH, np.radians(p.init_sigma_att_deg))
         block(L.BG, s_bg)
         block(L.BA, s_ba)
         block(L.LAM, 1.0)
         block(L.TH_VW, 1.0)
         block(L.P_VW, 1.0)
-        drift = DriftNoise(p["scale_rw_rel"], np.radians(p["vw_rot_rw_deg"]), p["vw_pos_rw_m"],
-                           ground_h=p["ground_height_rw_m"])
-        if L.calib:
-            s_rot = np.radians(p["calib_sigma_rot_deg"])
-            s_tr = p["calib_sigma_trans_m"]
+        drift = DriftNoise(p.scale_rw_rel, np.radians(p.vw_rot_rw_deg), p.vw_pos_rw_m,
+                           ground_h=p.ground_height_rw_m)
+        c = self.calib_p
+        if L.calib and c is not None:
+            s_rot = np.radians(c.calib_sigma_rot_deg)
+            s_tr = c.calib_sigma_trans_m
             R_I_C = self.T_I_C_nom[:3, :3]
             R_W_I = T[:3, :3]
             # The initial state fixes the camera pose; how it splits into IMU pose and
@@ -365,15 +229,15 @@ class _Run:
             block(L.P_IC, s_tr)
             P0[L.P, L.P_IC] = -(s_tr**2) * R_W_I
             P0[L.P_IC, L.P] = P0[L.P, L.P_IC].T
-            block(L.TD, p["calib_sigma_td_ms"] * 1e-3)
+            block(L.TD, c.calib_sigma_td_ms * 1e-3)
             drift = DriftNoise(
                 drift.scale_rel, drift.vw_rot, drift.vw_pos,
-                np.radians(p["calib_rot_rw_deg"]), p["calib_trans_rw_m"],
-                p["calib_td_rw_ms"] * 1e-3, drift.ground_h,
+                np.radians(c.calib_rot_rw_deg), c.calib_trans_rw_m,
+                c.calib_td_rw_ms * 1e-3, drift.ground_h,
             )
-        limits = HealthLimits(p["max_pos_sigma_m"], p["max_vel_sigma_mps"],
-                              np.radians(p["max_att_sigma_deg"]), p["min_scale_ratio"])
-        noise = ImuNoiseDiag.from_imu_noise(self.seq.calib.imu_noise, p["imu_noise_scale"])
+        limits = HealthLimits(p.max_pos_sigma_m, p.max_vel_sigma_mps,
+                              np.radians(p.max_att_sigma_deg), p.min_scale_ratio)
+        noise = ImuNoiseDiag.from_imu_noise(self.seq.calib.imu_noise, p.imu_noise_scale)
         return WeissEkf(L, x0, P0, noise, drift, self.seq.calib.gravity_W, limits)
 
     # main loop --------------------------------------------------------------------------
@@ -395,11 +259,11 @@ class _Run:
             tic = time.perf_counter()
             ekf.propagate_to(ev.t_ns)
             if self.nhc_basis is not None:
-                ekf.update_cross_velocity(self.nhc_basis, self.p["nhc_sigma_mps"])
+                ekf.update_cross_velocity(self.nhc_basis, self.p.nhc_sigma_mps)
             T_W_C_pred = ekf.x.T_W_C()
             self.timing["filter"] += time.perf_counter() - tic
             hint = None
-            if self.p["vo_gyro_aided"] and R_W_C_prev is not None:
+            if self.p.vo_gyro_aided and R_W_C_prev is not None:
                 hint = T_W_C_pred[:3, :3].T @ R_W_C_prev
             tic = time.perf_counter()
             image = ev.image()
@@ -431,55 +295,55 @@ class _Run:
     def _fuse(self, res: Any, t_ns: int) -> None:
         p, ekf = self.p, self.ekf
         z_p, z_R = res.T_V_C[:3, 3], res.T_V_C[:3, :3]
-        s_pos, s_rot = p["vo_sigma_pos_m"], np.radians(p["vo_sigma_rot_deg"])
-        if p["vo_sigma_pos_rel"] > 0 and self.anchored and res.session == self.session:
+        s_pos, s_rot = p.vo_sigma_pos_m, np.radians(p.vo_sigma_rot_deg)
+        if p.vo_sigma_pos_rel > 0 and self.anchored and res.session == self.session:
             moved_m = float(np.linalg.norm(z_p - ekf.x.p_V_0)) / ekf.x.lam
-            s_pos = float(np.hypot(s_pos, p["vo_sigma_pos_rel"] * moved_m))
+            s_pos = float(np.hypot(s_pos, p.vo_sigma_pos_rel * moved_m))
         if res.session != self.session:
             self.session = res.session
             self.anchored = False
         if res.keyframe and self.anchored:
-            ekf.add_drift(p["kf_scale_drift_rel"], np.radians(p["kf_rot_drift_deg"]),
-                          p["kf_pos_drift_m"])
+            ekf.add_drift(p.kf_scale_drift_rel, np.radians(p.kf_rot_drift_deg),
+                          p.kf_pos_drift_m)
         if not self.anchored:
             if self._start_session(res):
                 ekf.anchor_at_pose(z_p, z_R, s_pos, s_rot)
                 self._anchored_at(t_ns)
             return
-        due = (t_ns - self.anchor_t_ns) * 1e-9 >= p["reanchor_interval_s"]
+        due = (t_ns - self.anchor_t_ns) * 1e-9 >= p.reanchor_interval_s
         if due:
             # move the visual frame here, if this pose agrees with the prediction
-            if ekf.mahalanobis2(z_p, z_R, s_pos, s_rot) <= p["gate_chi2"]:
+            if ekf.mahalanobis2(z_p, z_R, s_pos, s_rot) <= p.gate_chi2:
                 ekf.anchor_at_pose(z_p, z_R, s_pos, s_rot)
                 self._anchored_at(t_ns)
                 return
             ekf.n_rejected += 1
             ok = False
         else:
-            ok, _ = ekf.update_pose(z_p, z_R, s_pos, s_rot, p["gate_chi2"])
+            ok, _ = ekf.update_pose(z_p, z_R, s_pos, s_rot, p.gate_chi2)
         if ok:
             self.n_consecutive_rejects = 0
             return
         self.n_consecutive_rejects += 1
-        if self.n_consecutive_rejects >= p["max_consecutive_rejects"]:
+        if self.n_consecutive_rejects >= p.max_consecutive_rejects:
             # the odometry jumped: restart its frame (and loosen its scale) at this pose
-            ekf.set_scale(ekf.x.lam, p["anchor_sigma_scale_rel"])
+            ekf.set_scale(ekf.x.lam, p.anchor_sigma_scale_rel)
             ekf.anchor_at_pose(z_p, z_R, s_pos, s_rot)
             self._anchored_at(t_ns)
             self.n_reanchors += 1
             log.debug("visual frame restarted after %d rejected poses",
-                      p["max_consecutive_rejects"])
+                      p.max_consecutive_rejects)
 
     def _fuse_ground(self, points_C: np.ndarray) -> None:
         """Fuse the camera's distance above the road points the frame was located with."""
         p, ekf = self.p, self.ekf
         up = up_in_camera(ekf.x.T_W_C()[:3, :3], self.seq.calib.gravity_W)
-        fit = ground_distance(points_C, up, p["ground_min_points"], p["ground_inlier_rel"])
+        fit = ground_distance(points_C, up, p.ground_min_points, p.ground_inlier_rel)
         if fit is None:
             return
         if ekf.x.h <= 0.0:
-            ekf.init_ground(fit.distance, p["ground_sigma_rel"])
-        elif ekf.update_ground(fit, p["ground_sigma_rel"], p["ground_gate_chi2"]):
+            ekf.init_ground(fit.distance, p.ground_sigma_rel)
+        elif ekf.update_ground(fit, p.ground_sigma_rel, p.ground_gate_chi2):
             self.n_ground += 1
         else:
             self.n_ground_rejected += 1
@@ -500,10 +364,10 @@ class _Run:
         if T_W_C0 is None:
             T_W_C0 = self.ekf.x.T_W_C()
         baseline = float(np.linalg.norm(self.ekf.x.T_W_C()[:3, 3] - T_W_C0[:3, 3]))
-        if baseline < self.p["anchor_min_baseline_m"]:
+        if baseline < self.p.anchor_min_baseline_m:
             return False
         lam = float(np.linalg.norm(res.T_V_C[:3, 3])) / baseline
-        self.ekf.set_scale(lam, self.p["anchor_sigma_scale_rel"])
+        self.ekf.set_scale(lam, self.p.anchor_sigma_scale_rel)
         log.debug("VO session %d: scale %.4g units/m", res.session, lam)
         return True
 

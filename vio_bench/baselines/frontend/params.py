@@ -6,64 +6,54 @@ from collections.abc import Mapping
 from dataclasses import dataclass, fields, replace
 from typing import Any
 
+from vio_bench.baselines.param_docs import param
 from vio_bench.core.errors import ConfigError
 
 
 @dataclass(frozen=True)
 class FrontendParams:
     """Tuning of :class:`~vio_bench.baselines.frontend.tracker.FeatureTracker` and
-    :class:`~vio_bench.baselines.frontend.keyframe.KeyframeSelector`.
+    :class:`~vio_bench.baselines.frontend.keyframe.KeyframeSelector`; each field states its
+    meaning and unit.
 
     Pixel quantities are in pixels of the image being tracked (distorted image).
-
-    Attributes:
-        max_features: feature budget (live tracks kept at most).
-        min_distance_px: minimum distance between two features, pixels.
-        quality_level: Shi-Tomasi quality relative to the best corner (0..1).
-        grid_rows, grid_cols: bucketing grid; each cell holds about
-            ``max_features / (rows * cols)`` features, so features spread over the image.
-        redetect_ratio: detect new corners when live tracks fall below
-            ``redetect_ratio * max_features``.
-        detector: ``"shi-tomasi"`` or ``"fast"``.
-        fast_threshold: FAST intensity threshold (``detector == "fast"``).
-        klt_window_px: side of the KLT search window, pixels (odd).
-        klt_levels: pyramid levels above the base image.
-        klt_max_iterations, klt_epsilon: KLT termination criteria.
-        fb_check_px: forward-backward consistency threshold, pixels (<= 0 disables).
-        ransac_threshold_px: epipolar RANSAC threshold, pixels (<= 0 disables the check).
-        ransac_confidence: RANSAC confidence (0..1).
-        gyro_check_px: reject tracks further than this from the gyro-predicted (infinite
-            homography) position, pixels (<= 0 disables; the prediction still seeds KLT).
-        border_px: features closer than this to the image border are dropped.
-        keyframe_min_parallax_px: rotation-compensated median parallax since the last
-            keyframe that makes a new keyframe, pixels.
-        keyframe_min_interval_s: no keyframe sooner than this after the previous one.
-        keyframe_max_interval_s: a keyframe at the latest this long after the previous one.
-        keyframe_min_track_ratio: new keyframe when fewer than this fraction of the last
-            keyframe's features are still tracked.
     """
 
-    max_features: int = 150
-    min_distance_px: float = 10.0
-    quality_level: float = 0.01
-    grid_rows: int = 4
-    grid_cols: int = 5
-    redetect_ratio: float = 0.8
-    detector: str = "shi-tomasi"
-    fast_threshold: int = 20
-    klt_window_px: int = 21
-    klt_levels: int = 3
-    klt_max_iterations: int = 30
-    klt_epsilon: float = 0.01
-    fb_check_px: float = 1.0
-    ransac_threshold_px: float = 1.0
-    ransac_confidence: float = 0.999
-    gyro_check_px: float = 0.0
-    border_px: int = 4
-    keyframe_min_parallax_px: float = 10.0
-    keyframe_min_interval_s: float = 0.0
-    keyframe_max_interval_s: float = 0.25
-    keyframe_min_track_ratio: float = 0.6
+    max_features: int = param(150, "feature budget (live tracks kept at most)")
+    min_distance_px: float = param(10.0, "minimum distance between two features", "px")
+    quality_level: float = param(
+        0.01, "Shi-Tomasi quality relative to the best corner (0..1)")
+    # Each grid cell holds about max_features / (rows * cols) features, so features spread
+    # over the image.
+    grid_rows: int = param(4, "rows of the detection bucketing grid")
+    grid_cols: int = param(5, "columns of the detection bucketing grid")
+    redetect_ratio: float = param(
+        0.8, "detect new corners when live tracks fall below redetect_ratio * max_features")
+    detector: str = param("shi-tomasi", "corner detector: 'shi-tomasi' or 'fast'")
+    fast_threshold: int = param(20, "FAST intensity threshold (detector 'fast')")
+    klt_window_px: int = param(21, "side of the KLT search window (odd)", "px")
+    klt_levels: int = param(3, "KLT pyramid levels above the base image")
+    klt_max_iterations: int = param(30, "KLT iterations at most")
+    klt_epsilon: float = param(0.01, "KLT convergence epsilon")
+    fb_check_px: float = param(
+        1.0, "forward-backward KLT consistency threshold (<= 0: off)", "px")
+    ransac_threshold_px: float = param(
+        1.0, "epipolar RANSAC threshold (<= 0: no check)", "px")
+    ransac_confidence: float = param(0.999, "RANSAC confidence (0..1)")
+    gyro_check_px: float = param(
+        0.0, "reject tracks further than this from the gyro-predicted (infinite homography) "
+        "position (<= 0: off; the prediction still seeds KLT)", "px")
+    border_px: int = param(4, "features closer than this to the image border are dropped", "px")
+    keyframe_min_parallax_px: float = param(
+        10.0, "rotation-compensated median parallax since the last keyframe that makes a new "
+        "keyframe", "px")
+    keyframe_min_interval_s: float = param(
+        0.0, "no keyframe sooner than this after the previous one", "s")
+    keyframe_max_interval_s: float = param(
+        0.25, "a keyframe at the latest this long after the previous one", "s")
+    keyframe_min_track_ratio: float = param(
+        0.6, "new keyframe when fewer than this fraction of the last keyframe's features are "
+        "still tracked")
 
     def __post_init__(self) -> None:
         if self.max_features < 8:

@@ -32,6 +32,7 @@ from vio_bench.baselines.frontend import (
     TrackedFrame,
     coerce_like,
 )
+from vio_bench.baselines.param_docs import param
 from vio_bench.baselines.vo_mono.bundle import bundle_adjust
 from vio_bench.baselines.vo_mono.geometry import solve_pnp, triangulate
 from vio_bench.baselines.vo_mono.local_map import LocalMap
@@ -46,42 +47,31 @@ _FREE_KEYFRAMES = 3
 
 @dataclass(frozen=True)
 class VoParams:
-    """Tuning of :class:`MonoVo` (pixel values are in pixels of the tracked images).
+    """Tuning of :class:`MonoVo`; each field states its meaning and unit (pixel values are in
+    pixels of the tracked images)."""
 
-    Attributes:
-        init_min_parallax_px: rotation-compensated median parallax needed to start a session.
-        init_min_points: well-triangulated points needed to start a session.
-        init_min_angle_deg: median ray angle of the initial points needed to start.
-        init_max_frames: frames after which a reference frame that did not start a session is
-            replaced by the current frame.
-        ransac_threshold_px: essential-matrix RANSAC threshold.
-        pnp_reproj_px: PnP inlier threshold.
-        pnp_iterations: PnP RANSAC iterations.
-        pnp_min_inliers: fewer PnP inliers end the session (tracking lost).
-        tri_min_angle_deg: smallest ray angle of a new map point.
-        tri_max_reproj_px: largest reprojection error of a new map point.
-        keyframe_min_map_points: a frame seeing fewer map points becomes a keyframe (once it
-            has a quarter of the front-end's keyframe parallax).
-        window_keyframes: recent keyframes adjusted together (the newest three move).
-        bundle_iterations: LM iterations of the windowed bundle adjustment at each keyframe
-            (0 disables it).
-        bundle_huber_px: its Huber threshold.
-    """
-
-    init_min_parallax_px: float = 12.0
-    init_min_points: int = 40
-    init_min_angle_deg: float = 1.0
-    init_max_frames: int = 30
-    ransac_threshold_px: float = 1.0
-    pnp_reproj_px: float = 2.0
-    pnp_iterations: int = 60
-    pnp_min_inliers: int = 15
-    tri_min_angle_deg: float = 2.0
-    tri_max_reproj_px: float = 2.0
-    keyframe_min_map_points: int = 60
-    window_keyframes: int = 8
-    bundle_iterations: int = 4
-    bundle_huber_px: float = 1.5
+    init_min_parallax_px: float = param(
+        12.0, "rotation-compensated median parallax needed to start a session", "px")
+    init_min_points: int = param(40, "well-triangulated points needed to start a session")
+    init_min_angle_deg: float = param(
+        1.0, "median ray angle of the initial points needed to start a session", "deg")
+    init_max_frames: int = param(
+        30, "frames after which a reference frame that did not start a session is replaced "
+        "by the current frame")
+    ransac_threshold_px: float = param(1.0, "essential-matrix RANSAC threshold", "px")
+    pnp_reproj_px: float = param(2.0, "PnP inlier threshold", "px")
+    pnp_iterations: int = param(60, "PnP RANSAC iterations")
+    pnp_min_inliers: int = param(15, "fewer PnP inliers end the session (tracking lost)")
+    tri_min_angle_deg: float = param(2.0, "smallest ray angle of a new map point", "deg")
+    tri_max_reproj_px: float = param(2.0, "largest reprojection error of a new map point", "px")
+    keyframe_min_map_points: int = param(
+        60, "a frame seeing fewer map points becomes a keyframe (once it has a quarter of the "
+        "front-end's keyframe parallax)")
+    window_keyframes: int = param(
+        8, "recent keyframes adjusted together (the newest three move)")
+    bundle_iterations: int = param(
+        4, "LM iterations of the windowed bundle adjustment at each keyframe (0: off)")
+    bundle_huber_px: float = param(1.5, "Huber threshold of the bundle adjustment", "px")
 
     def updated(self, values: dict[str, Any], prefix: str = "") -> VoParams:
         """A copy with the fields found in ``values`` under ``prefix + name``."""

@@ -12,6 +12,7 @@ from dataclasses import asdict
 from typing import Any
 
 from vio_bench.baselines.frontend import FrontendParams
+from vio_bench.baselines.param_docs import field_docs
 from vio_bench.baselines.vo_mono.odometry import MonoVo, VoParams
 from vio_bench.core.types import PinholeCamera, Sequence
 
@@ -37,6 +38,11 @@ def vo_default_params() -> dict[str, Any]:
     vo = {VO_PREFIX + k: v for k, v in asdict(VoParams()).items()}
     fe = FrontendParams().updated(FRONTEND_DEFAULTS)
     return {**vo, **{FRONTEND_PREFIX + k: v for k, v in asdict(fe).items()}}
+
+
+def vo_param_docs() -> dict[str, str]:
+    """``key -> meaning [unit]`` for every key of :func:`vo_default_params`, in its order."""
+    return {**field_docs(VoParams, VO_PREFIX), **field_docs(FrontendParams, FRONTEND_PREFIX)}
 
 
 def check_vo_params(params: Mapping[str, Any]) -> None:

@@ -1,0 +1,44 @@
+"""Parameter fields that carry their own meaning and unit, and the descriptions made from them.
+
+A parameter dataclass declares each field with :func:`param`, so the text that
+``describe_params()`` shows sits next to the default it describes and cannot drift from it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+DOC = "doc"
+UNIT = "unit"
+
+
+def param(default: Any, doc: str, unit: str = "") -> Any:
+    """A dataclass field with a default, its meaning and its unit.
+
+    Args:
+        default: the default value (an immutable scalar).
+        doc: what the parameter means, in a short phrase.
+        unit: the value's unit (``"m"``, ``"deg/sqrt(s)"``, ...); empty for counts, flags,
+            names and ratios.
+    """
+    return dataclasses.field(default=default, metadata={DOC: doc, UNIT: unit})
+
+
+def describe(doc: str, unit: str = "") -> str:
+    """One description: ``"meaning [unit]"``, or the meaning alone without a unit."""
+    return f"{doc} [{unit}]" if unit else doc
+
+
+def field_docs(cls: type, prefix: str = "") -> dict[str, str]:
+    """``prefix + field name -> description`` for every field of a dataclass, in field order.
+
+    Raises:
+        TypeError: a field declared without a ``doc`` (use :func:`param`).
+    """
+    out: dict[str, str] = {}
+    for f in dataclasses.fields(cls):
+        if DOC not in f.metadata:
+            raise TypeError(f"{cls.__name__}.{f.name} has no doc: declare it with param()")
+        out[prefix + f.name] = describe(f.metadata[DOC], f.metadata.get(UNIT, ""))
+    return out
