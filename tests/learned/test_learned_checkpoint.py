@@ -68,3 +68,14 @@ def test_card_weights_mismatch_with_the_architecture(tmp_path):
     card_path(path).write_text(json.dumps(card))
     with pytest.raises(ConfigError, match="do not fit"):
         load_checkpoint(path)
+
+
+@pytest.mark.parametrize("name", ["vinet", "vinet-aug", "vnet"])
+def test_every_shipped_checkpoint_loads_strictly_with_weights_only(name):
+    from vio_bench.learned.estimator import CHECKPOINT_DIR
+
+    path = CHECKPOINT_DIR / f"{name}.pt"
+    model, card = load_checkpoint(path)  # weights_only=True, strict state-dict loading
+    raw = torch.load(path, weights_only=True)
+    assert set(raw) == set(model.state_dict())
+    assert card["name"] == name and model.cfg.kind == card["kind"]

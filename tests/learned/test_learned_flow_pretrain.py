@@ -58,10 +58,6 @@ def test_pretrain_then_start_vinet_from_the_encoder(tmp_path):
     load_pretrained_encoder(model.encoder, res.checkpoint)
     state = torch.load(res.checkpoint, weights_only=True)
     torch.testing.assert_close(model.encoder.conv1[0].weight, state["encoder.conv1.0.weight"])
-    far = VINet(preset_config("tiny", far_frame_gap=3))  # the far frame's channel at zero
-    load_pretrained_encoder(far.encoder, res.checkpoint)
-    torch.testing.assert_close(far.encoder.conv1[0].weight[:, :2], state["encoder.conv1.0.weight"])
-    assert torch.count_nonzero(far.encoder.conv1[0].weight[:, 2]) == 0
     out = train_main("vinet", preset="tiny", out=tmp_path / "v", epochs=1, minutes=None,
                      n_train=1, n_val=1, train_duration_s=2.0, val_duration_s=2.0, batch_size=1,
                      window=8, threads=1, init_encoder=str(res.checkpoint))

@@ -94,17 +94,3 @@ def test_wrong_widths_or_layout_are_reported(tmp_path):
         import_flownet(VINet(_cfg(1 / 16)).encoder, path, _cfg(1 / 16))
     with pytest.raises(ConfigError, match="not found"):
         import_flownet(VINet(_cfg(1 / 16)).encoder, tmp_path / "nope.pt", _cfg(1 / 16))
-
-
-def test_import_into_a_far_frame_encoder_starts_its_channel_at_zero(tmp_path):
-    ref = _flownets(1 / 16, False)
-    path = tmp_path / "f.pt"
-    torch.save(ref.state_dict(), path)
-    cfg = _cfg(1 / 16).with_(far_frame_gap=5)
-    model = VINet(cfg).eval()
-    import_flownet(model.encoder, path, cfg)
-    grey = torch.rand(2, 3, 64, 96)  # frame 1, frame 2, the far frame
-    rgb = torch.cat([grey[:, :1].expand(-1, 3, -1, -1), grey[:, 1:2].expand(-1, 3, -1, -1)], 1)
-    with torch.no_grad():
-        torch.testing.assert_close(model.encoder(grey), _run(ref, rgb, "conv6"),
-                                   rtol=1e-4, atol=1e-5)

@@ -280,83 +280,12 @@ def test_gyro_align_config_validation():
     assert ModelConfig.from_dict(old).gyro_align == "none"  # cards written before the option
 
 
-def _far_model(gap=3, **kw):
-    m = _model("tiny", far_frame_gap=gap, **kw)
-    torch.nn.init.normal_(m.encoder.conv1[0].weight, std=0.3)  # the far channel matters
-    return m
-
-
-def test_far_frame_is_the_frame_gap_frames_back_and_the_first_at_the_start():
-    m = _far_model(gap=3)
-    images = torch.arange(7, dtype=torch.uint8)[None, :, None, None].expand(2, 7, 4, 5)
-    far, history = m.far_frames(images, m.initial_state(2))
-    # pair t ends at frame t + 1; its far frame is max(0, t + 1 - 3)
-    assert far[0, :, 0, 0].tolist() == [0, 0, 0, 1, 2, 3]
-    assert history[0, :, 0, 0].tolist() == [4, 5]  # the frames before the window's last
-
-
-def test_far_frame_model_frame_by_frame_equals_window_and_is_causal():
-    m = _far_model(gap=3)
-    images, imu, imu_len, gyro = _inputs(m.cfg, B=1, T=6)
-    with torch.no_grad():
-        whole, _ = m(images, imu, imu_len, gyro)
-        steps = _frame_by_frame_xi(m, images, imu, imu_len, gyro)
-        later = images.clone()
-        later[:, 5:] = 255 - later[:, 5:]
-        changed, _ = m(later, imu, imu_len, gyro)
-    torch.testing.assert_close(steps, whole.xi)
-    assert torch.equal(changed.xi[:, :4], whole.xi[:, :4])
-    assert not torch.allclose(changed.xi[:, 4:], whole.xi[:, 4:])
-
-
-def test_far_frame_changes_the_output_and_its_history_resets_per_lane():
-    m = _far_model(gap=3)
-    images, imu, imu_len, gyro = _inputs(m.cfg, B=2, T=4)
-    with torch.no_grad():
-        _, s = m(images, imu, imu_len, gyro)
-        nxt = images.flip(1)
-        carried, _ = m(nxt, imu, imu_len, gyro, state=s)
-        r = s.reset(torch.tensor([True, False]))
-        after_reset, _ = m(nxt, imu, imu_len, gyro, state=r)
-        fresh, _ = m(nxt, imu, imu_len, gyro)
-    assert r.history_valid.tolist() == [False, True]
-    torch.testing.assert_close(after_reset.xi[0], fresh.xi[0])  # lane 0 starts over
-    torch.testing.assert_close(after_reset.xi[1], carried.xi[1])  # lane 1 carries on
-    # the carried far frames differ from the restarted lane's: the channel is used
-    assert not torch.allclose(carried.xi[0], fresh.xi[0])
-
-
-def test_far_channel_added_at_zero_reproduces_the_model_without_it():
-    from vio_bench.learned.model import with_far_channel
-
-    base = _model("tiny")
-    far = VINet(preset_config("tiny", "vinet", far_frame_gap=4)).eval()
-    far.load_state_dict(with_far_channel(base.state_dict(), far.encoder, "encoder."))
-    assert far.encoder.conv1[0].weight.shape[1] == 3
-    assert torch.count_nonzero(far.encoder.conv1[0].weight[:, 2]) == 0
-    images, imu, imu_len, gyro = _inputs(base.cfg, B=1, T=5)
-    with torch.no_grad():
-        a, _ = base(images, imu, imu_len, gyro)
-        b, _ = far(images, imu, imu_len, gyro)
-    torch.testing.assert_close(a.xi, b.xi)
-
-
-@pytest.mark.parametrize("gap", [1, -2, 2.5])
-def test_far_frame_gap_validation(gap):
+def test_retired_far_frame_fields_load_at_their_neutral_value_only():
+    cfg = preset_config("small")
+    card = {**cfg.to_dict(), "far_frame_gap": 0, "far_gain": 1.0}  # as older cards list them
+    assert ModelConfig.from_dict(card) == cfg
+    for key, value in (("far_frame_gap", 8), ("far_gain", 20.0)):
+        with pytest.raises(ConfigError, match=f"{key}={value!r}: this option was removed"):
+            ModelConfig.from_dict({**cfg.to_dict(), key: value})
     with pytest.raises(ConfigError, match="far_frame_gap"):
-        preset_config("tiny", "vinet", far_frame_gap=gap)
-
-
-def test_far_gain_scales_only_the_far_channel():
-    m = _far_model(gap=3)
-    g = VINet(m.cfg.with_(far_gain=4.0)).eval()
-    g.load_state_dict(m.state_dict())
-    with torch.no_grad():
-        g.encoder.conv1[0].weight[:, 2] /= 4.0  # the same effective weight
-    images, imu, imu_len, gyro = _inputs(m.cfg, B=1, T=4)
-    with torch.no_grad():
-        a, _ = m(images, imu, imu_len, gyro)
-        b, _ = g(images, imu, imu_len, gyro)
-    torch.testing.assert_close(a.xi, b.xi)
-    with pytest.raises(ConfigError, match="far_gain"):
-        preset_config("tiny", "vinet", far_gain=0.0)
+        preset_config("tiny", "vinet", far_frame_gap=8)

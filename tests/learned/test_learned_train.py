@@ -177,15 +177,6 @@ def test_train_main_continues_from_a_whole_checkpoint(tmp_path):
     with pytest.raises(ConfigError, match="gyro_align"):  # ... but not the other way round
         train_main("vinet", out=tmp_path / "e", epochs=1,
                    init_weights=str(third.checkpoint), **small)
-    # ... and so does one that only adds the far frame (its input channel at zero)
-    fourth = train_main("vinet", out=tmp_path / "f", epochs=1, lr=1e-12,
-                        init_weights=str(first.last_checkpoint),
-                        model_options={"far_frame_gap": 4}, **small)
-    rows_f = list(csv.DictReader(open(fourth.curves)))
-    assert float(rows_f[0]["val_ate_m"]) == pytest.approx(float(rows_a[-1]["val_ate_m"]))
-    with pytest.raises(ConfigError, match="far_frame_gap"):
-        train_main("vinet", out=tmp_path / "g", epochs=1, model_options={"far_frame_gap": 2},
-                   init_weights=str(fourth.checkpoint), **small)
 
 
 def test_the_card_records_the_revision_training_started_from(tmp_path, monkeypatch):

@@ -45,17 +45,6 @@ Departures, each configurable; ``paper`` has only the first:
   sensor's rotation; a rotation about gravity is not observable this way (and changes the
   prior least). ``align_gain`` lets the optimiser's per-step change (about the learning rate)
   move the alignment ``align_gain`` times as fast.
-- ``far_frame_gap`` (off, 0, in every shipped model so far): a third input channel holds the
-  frame ``far_frame_gap`` frames before the pair's second one (the sequence's first frame
-  while it has fewer; the frames in between are carried in the state, so the model stays
-  causal). At 96 x 128 and 20 Hz a frame pair's translation moves the image by well
-  under a pixel, so the pair says little about velocity; the far frame shows the motion of
-  the last ``far_frame_gap / rate`` seconds. Its first-layer weights start at zero when a
-  model without the channel is loaded (``--init-weights``, a flow or FlowNetS encoder), so
-  such a run starts from that model's outputs; at Adam's rate of ~1e-4 the channel barely
-  moves from zero in 1,000 iterations (``benchmarks/training-curves/experiments/``), so
-  ``far_gain`` multiplies the far channel's (normalised) input, and with it the rate at which
-  its weights' effect moves, as ``align_gain`` does for the alignment head.
 - ``imu_carry_state``: the IMU LSTM runs continuously at IMU rate and its state is carried
   from one frame pair to the next ("multi-rate LSTM"); ``False`` restarts it at every pair.
 """
@@ -68,6 +57,9 @@ from typing import Any
 from vio_bench.core.errors import ConfigError
 
 KINDS = ("vinet", "vnet")
+#: Fields that model cards may still list, at the neutral value that every shipped model
+#: has: the far-frame input channel (``far_frame_gap``, ``far_gain``), which none uses.
+RETIRED_FIELDS: dict[str, Any] = {"far_frame_gap": 0, "far_gain": 1.0}
 POSE_FEEDBACK = ("pose", "none")
 GYRO_ALIGN = ("none", "gravity")
 
@@ -110,9 +102,6 @@ class ModelConfig:
         kind: ``"vinet"`` (vision + IMU) or ``"vnet"`` (vision only, the paper's Method A).
         input_hw: ``(height, width)`` of the network input, pixels.
         in_channels: channels of the stacked frame pair (2 grey frames).
-        far_frame_gap: ``0`` (off) or ``>= 2``: stack the frame this many frames before the
-            pair's second frame as one more channel (:attr:`input_channels`).
-        far_gain: factor of the far channel's normalised input.
         encoder: conv layers, FlowNetS names.
         pixel_mean, pixel_std: ``x = (pixel / 255 - mean) / std``.
         feature_dropout: dropout probability on the flattened conv map (training only).
@@ -133,8 +122,6 @@ class ModelConfig:
     kind: str = "vinet"
     input_hw: tuple[int, int] = (96, 128)
     in_channels: int = 2
-    far_frame_gap: int = 0
-    far_gain: float = 1.0
     encoder: tuple[ConvSpec, ...] = field(default_factory=lambda: flownet_layers(0.25, "conv5_1"))
     pixel_mean: float = 0.45
     pixel_std: float = 1.0
@@ -173,12 +160,6 @@ class ModelConfig:
             raise ConfigError(f"input_hw must be (height, width) >= 8, got {self.input_hw}")
         if not self.encoder:
             raise ConfigError("encoder must have at least one layer")
-        if self.far_frame_gap != 0 and not (isinstance(self.far_frame_gap, int)
-                                            and self.far_frame_gap >= 2):
-            raise ConfigError(f"far_frame_gap must be 0 (off) or an integer >= 2 (frames), "
-                              f"got {self.far_frame_gap!r}")
-        if not self.far_gain > 0:
-            raise ConfigError(f"far_gain must be > 0, got {self.far_gain}")
         if not 0.0 <= self.feature_dropout < 1.0:
             raise ConfigError(f"feature_dropout must be in [0, 1), got {self.feature_dropout}")
         object.__setattr__(self, "input_hw", tuple(int(x) for x in self.input_hw))
@@ -186,11 +167,6 @@ class ModelConfig:
     @property
     def use_imu(self) -> bool:
         return self.kind == "vinet"
-
-    @property
-    def input_channels(self) -> int:
-        """Channels of the encoder input: the frame pair, plus the far frame if any."""
-        return self.in_channels + (1 if self.far_frame_gap else 0)
 
     def feature_shape(self) -> tuple[int, int, int]:
         """``(channels, height, width)`` of the last encoder map."""
@@ -209,12 +185,22 @@ class ModelConfig:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> ModelConfig:
-        """Inverse of :meth:`to_dict`; unknown keys are an error."""
-        known = set(cls.__dataclass_fields__)
-        extra = set(d) - known
+        """Inverse of :meth:`to_dict`; unknown keys are an error.
+
+        A key of :data:`RETIRED_FIELDS` is accepted at its neutral value (older cards list
+        it) and dropped; any other value of it is an error.
+        """
+        kw = dict(d)
+        for key, neutral in RETIRED_FIELDS.items():
+            if key in kw:
+                value = kw.pop(key)
+                if value != neutral or isinstance(value, bool):
+                    raise ConfigError(
+                        f"model config: {key}={value!r}: this option was removed; a card "
+                        f"may list it only at its neutral value {neutral!r}")
+        extra = set(kw) - set(cls.__dataclass_fields__)
         if extra:
             raise ConfigError(f"model config has unknown keys: {', '.join(sorted(extra))}")
-        kw = dict(d)
         if "encoder" in kw:
             kw["encoder"] = tuple(ConvSpec(**c) for c in kw["encoder"])
         for key in ("input_hw", "imu_scale", "head_scale"):

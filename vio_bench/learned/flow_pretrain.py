@@ -31,7 +31,7 @@ from torch import nn
 from vio_bench.core.errors import ConfigError
 from vio_bench.learned.config import ModelConfig, preset_config
 from vio_bench.learned.data import resize_frame
-from vio_bench.learned.model import FlowEncoder, with_far_channel
+from vio_bench.learned.model import FlowEncoder
 
 log = logging.getLogger(__name__)
 
@@ -300,7 +300,6 @@ def load_pretrained_encoder(encoder: FlowEncoder, path: Path | str) -> None:
         raise ConfigError(f"{path}: not a flow-pretraining checkpoint (kind {card.get('kind')})")
     state = torch.load(path, map_location="cpu", weights_only=True)
     enc = {k[len("encoder."):]: v for k, v in state.items() if k.startswith("encoder.")}
-    enc = with_far_channel(enc, encoder)
     try:
         encoder.load_state_dict(enc)
     except RuntimeError as exc:

@@ -115,10 +115,7 @@ def import_flownet(encoder, path: Path | str, cfg) -> list[str]:
     Returns:
         the names of the layers loaded.
     """
-    from vio_bench.learned.model import with_far_channel
-
     sd = read_flownet_state(path)
-    state = with_far_channel(encoder_state_from_flownet(sd, cfg, path), encoder)
-    encoder.load_state_dict(state)
+    encoder.load_state_dict(encoder_state_from_flownet(sd, cfg, path))
     log.info("loaded FlowNetS layers %s from %s", ", ".join(encoder.names), path)
     return list(encoder.names)

@@ -36,24 +36,19 @@ class VINetState:
         pose: ``(B, 4, 4)`` float64 composed pose ``T_I0_I`` at the last frame.
         accel_sum: ``(B, 3)`` float64 sum of the accelerometer samples since the start
             (``gyro_align = "gravity"`` only, else ``None``).
-        history: ``(B, far_frame_gap - 1, H, W)`` the frames before the last window's last
-            frame (``far_frame_gap`` only; ``None`` before the first window).
-        history_valid: ``(B,)`` bool, false for lanes reset since (their history is unset).
     """
 
     core: tuple[torch.Tensor, torch.Tensor]
     imu: tuple[torch.Tensor, torch.Tensor] | None
     pose: torch.Tensor
     accel_sum: torch.Tensor | None = None
-    history: torch.Tensor | None = None
-    history_valid: torch.Tensor | None = None
 
     def detach(self) -> VINetState:
         """The same values cut from the autograd graph (the BPTT truncation point)."""
         imu = None if self.imu is None else (self.imu[0].detach(), self.imu[1].detach())
         acc = None if self.accel_sum is None else self.accel_sum.detach()
         return VINetState((self.core[0].detach(), self.core[1].detach()), imu,
-                          self.pose.detach(), acc, self.history, self.history_valid)
+                          self.pose.detach(), acc)
 
     def reset(self, mask: torch.Tensor) -> VINetState:
         """Zero LSTM states and identity pose for the lanes where ``mask`` ``(B,)`` is true."""
@@ -67,11 +62,7 @@ class VINetState:
         acc = None
         if self.accel_sum is not None:
             acc = self.accel_sum * (~mask.bool()).to(self.accel_sum.dtype)[:, None]
-        valid = None
-        if self.history is not None:
-            valid = self.history_valid & ~mask.bool().to(self.history_valid.device)
-        return VINetState(z(self.core), None if self.imu is None else z(self.imu), pose, acc,
-                          self.history, valid)
+        return VINetState(z(self.core), None if self.imu is None else z(self.imu), pose, acc)
 
 
 @dataclass(frozen=True, eq=False)
@@ -95,7 +86,7 @@ class FlowEncoder(nn.Module):
 
     def __init__(self, cfg: ModelConfig) -> None:
         super().__init__()
-        cin = cfg.input_channels
+        cin = cfg.in_channels
         for spec in cfg.encoder:
             conv = nn.Conv2d(cin, spec.out_channels, spec.kernel, spec.stride,
                              padding=(spec.kernel - 1) // 2, bias=True)
@@ -110,23 +101,6 @@ class FlowEncoder(nn.Module):
             x = getattr(self, name)(x)
             maps[name] = x
         return maps if return_all else x
-
-
-def with_far_channel(state: dict[str, torch.Tensor], encoder: FlowEncoder, prefix: str = ""
-                     ) -> dict[str, torch.Tensor]:
-    """``state`` with a zero far-frame input channel added to the first layer's weight where
-    ``encoder`` has one (``far_frame_gap``) and ``state``'s first layer has one input channel
-    fewer: weights from a model without the far frame start as that model, the new channel
-    ignored until training moves it. Other states come back unchanged."""
-    key = f"{prefix}{encoder.names[0]}.0.weight"
-    want = getattr(encoder, encoder.names[0])[0].weight.shape
-    w = state.get(key)
-    if w is None or w.ndim != 4 or tuple(w.shape[2:]) != tuple(want[2:]):
-        return state
-    if w.shape[0] == want[0] and w.shape[1] == want[1] - 1:
-        pad = w.new_zeros(w.shape[0], 1, *w.shape[2:])
-        return {**state, key: torch.cat([w, pad], dim=1)}
-    return state
 
 
 class SE3Composition(nn.Module):
@@ -194,45 +168,21 @@ class VINet(nn.Module):
         return VINetState((zc, zc.clone()), imu, lie.identity((batch,), torch.float64, dev), acc)
 
     # branches -------------------------------------------------------------------------------
-    def visual_features(self, images: torch.Tensor, far: torch.Tensor | None = None
-                        ) -> torch.Tensor:
+    def visual_features(self, images: torch.Tensor) -> torch.Tensor:
         """Flattened encoder maps of every consecutive frame pair.
 
         Args:
             images: ``(B, T + 1, H, W)`` grey frames, uint8 (0..255) or float in the same range.
-            far: ``(B, T, H, W)`` the far frame of each pair (``far_frame_gap``), stacked
-                after the pair as a third channel (its normalised value times ``far_gain``).
 
         Returns:
             ``(B, T, visual_dim)``.
         """
         B, T1, H, W = images.shape
-        stack = [images[:, :-1], images[:, 1:]] + ([] if far is None else [far])
+        stack = [images[:, :-1], images[:, 1:]]
         x = torch.stack(stack, dim=2).to(self.head.weight.dtype) / 255.0
         x = (x - self.cfg.pixel_mean) / self.cfg.pixel_std
-        if far is not None and self.cfg.far_gain != 1.0:
-            x = torch.cat([x[:, :, :2], x[:, :, 2:] * self.cfg.far_gain], dim=2)
         f = self.encoder(x.reshape(B * (T1 - 1), len(stack), H, W)).flatten(1)
         return self.dropout(f).reshape(B, T1 - 1, -1)
-
-    def far_frames(self, images: torch.Tensor, state: VINetState
-                   ) -> tuple[torch.Tensor, torch.Tensor]:
-        """The far frame of each pair of the window and the history to carry on.
-
-        Pair ``t`` ends at frame ``k = k0 + t + 1``; its far frame is ``k - far_frame_gap``,
-        or the lane's first frame where the lane started less than that many frames ago.
-
-        Returns:
-            ``(far (B, T, H, W), history (B, far_frame_gap - 1, H, W))``.
-        """
-        B, T1, H, W = images.shape
-        first = images[:, :1].expand(B, self.cfg.far_frame_gap - 1, H, W)
-        hist = first
-        if state.history is not None:
-            valid = state.history_valid.to(images.device)[:, None, None, None]
-            hist = torch.where(valid, state.history.to(images.dtype), first)
-        full = torch.cat([hist, images], dim=1)  # frames k0 - gap + 1 .. k0 + T
-        return full[:, :T1 - 1], full[:, T1 - 1:T1 - 1 + self.cfg.far_frame_gap - 1]
 
     def imu_features(
         self, imu: torch.Tensor, imu_len: torch.Tensor,
@@ -314,11 +264,7 @@ class VINet(nn.Module):
             raise ValueError("images must hold at least two frames (one pair)")
         if state is None:
             state = self.initial_state(B, images.device)
-        far = history = history_valid = None
-        if cfg.far_frame_gap:
-            far, history = self.far_frames(images, state)
-            history_valid = torch.ones(B, dtype=torch.bool, device=images.device)
-        parts = [self.visual_features(images, far)]
+        parts = [self.visual_features(images)]
         imu_state = state.imu
         if cfg.use_imu:
             if imu is None or imu_len is None:
@@ -353,7 +299,7 @@ class VINet(nn.Module):
                 xis.append(xi)
                 poses.append(pose)
         output = VINetOutput(torch.stack(xis, 1), torch.stack(poses, 1), align)
-        return output, VINetState(hc, imu_state, pose, accel_sum, history, history_valid)
+        return output, VINetState(hc, imu_state, pose, accel_sum)
 
     def _aligned_prior(self, imu: torch.Tensor, imu_len: torch.Tensor, gyro_rotvec: torch.Tensor,
                        accel_sum: torch.Tensor | None):

@@ -19,8 +19,6 @@ log = logging.getLogger(__name__)
 # model fields that only add a zero-initialised head: ``--init-weights`` may start from a
 # model without it (the head then starts at zero and the rest is loaded)
 ADDED_HEAD_FIELDS = ("gyro_align", "align_gain")
-# model fields that only add zero-initialised input weights (the far frame's channel)
-ADDED_INPUT_FIELDS = ("far_frame_gap", "far_gain")
 
 
 def start_record(init_encoder: str | None, init_weights: str | None) -> dict[str, str | None]:
@@ -61,25 +59,14 @@ def load_whole(model, path: str) -> str:
         ConfigError: a checkpoint of another architecture.
     """
     from vio_bench.learned.checkpoint import load_checkpoint
-    from vio_bench.learned.model import with_far_channel
 
     source, _ = load_checkpoint(path)
     diff = sorted(k for k, v in model.cfg.to_dict().items() if source.cfg.to_dict().get(k) != v)
-    if set(diff) - set(ADDED_HEAD_FIELDS) - set(ADDED_INPUT_FIELDS):
+    if set(diff) - set(ADDED_HEAD_FIELDS):
         raise ConfigError(f"init_weights {path}: a different model (fields differ: "
                           f"{', '.join(diff)}); start it with the same preset, kind and "
                           f"--model options")
-    far_diff = [k for k in diff if k in ADDED_INPUT_FIELDS]
-    if far_diff:  # from a model without the far frame: its channel starts at zero
-        if source.cfg.far_frame_gap != 0:
-            raise ConfigError(f"init_weights {path}: a far-frame model whose "
-                              f"{', '.join(far_diff)} differ from this model's; start from "
-                              f"the same far-frame settings or from a model without them")
-        diff = [k for k in diff if k not in ADDED_INPUT_FIELDS]
-        state = with_far_channel(source.state_dict(), model.encoder, "encoder.")
-        log.info("init_weights %s: the far-frame input channel starts at zero", path)
-    else:
-        state = source.state_dict()
+    state = source.state_dict()
     if diff:  # a model without the gyro alignment: every weight but the new head's
         if source.cfg.gyro_align != "none":
             raise ConfigError(f"init_weights {path}: its gyro_align '{source.cfg.gyro_align}' "
