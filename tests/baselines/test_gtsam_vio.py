@@ -24,6 +24,7 @@ from vio_bench.baselines.gtsam_vio.params import (  # noqa: E402
     BACKEND_DOCS,
     FRONTEND_DOCS,
     BackendParams,
+    params_doc,
     split_params,
 )
 from vio_bench.baselines.gtsam_vio.pipeline import VioPipeline  # noqa: E402
@@ -44,8 +45,9 @@ def test_every_parameter_is_documented_and_json():
     p = GtsamVio().default_params()
     json.dumps(p)
     assert set(p) == {"init"} | set(FRONTEND_DOCS) | set(BACKEND_DOCS)
-    doc = GtsamVio.describe_params()
-    assert all(k in doc for k in p)
+    assert list(GtsamVio().describe_params()) == list(p)
+    lines = params_doc().splitlines()
+    assert [line.split(" ", 1)[0] for line in lines] == list(p)
     assert GtsamVioCalib().default_params() == p
 
 

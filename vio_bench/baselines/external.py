@@ -166,21 +166,24 @@ class External:
     run_by_default = False
 
     def default_params(self) -> dict[str, Any]:
-        """Parameters and their defaults.
-
-        Returns:
-            - ``dir`` (str, ``""``): folder of external results; must be set.
-            - ``format`` (str, ``"auto"``): ``auto``, ``tum``, ``euroc`` or ``kitti``.
-            - ``frame`` (str, ``"auto"``): whose poses the file holds: ``imu``, ``camera``,
-              ``auto`` (camera for KITTI files, IMU otherwise).
-            - ``clock`` (str, ``"imu"``): clock of TUM/EuRoC stamps, ``imu`` or ``camera``.
-            - ``anchor`` (str, ``"auto"``): ``first-pose``, ``none``, ``auto`` (first-pose
-              for KITTI files).
-            - ``sequence_key`` (str, ``""``): folder/file name to use instead of the id.
-            - ``seed`` (int, 0): the job's seed, set by the runner; picks ``seed-N``.
-        """
+        """Parameters and their defaults (:meth:`describe_params` says what each means; the
+        module docstring how files are found and read)."""
         return {"dir": "", "format": "auto", "frame": "auto", "clock": "imu",
                 "anchor": "auto", "sequence_key": "", "seed": 0}
+
+    def describe_params(self) -> dict[str, str]:
+        """``key -> meaning`` for every key of :meth:`default_params`."""
+        return {
+            "dir": "folder of external results; must be set",
+            "format": "file format: auto (from the content), tum, euroc or kitti",
+            "frame": "whose poses the file holds: imu, camera, or auto (camera for KITTI "
+                     "files, IMU otherwise)",
+            "clock": "clock of TUM and EuRoC stamps: imu or camera",
+            "anchor": "first-pose (move the trajectory onto the ground truth's first pose), "
+                      "none, or auto (first-pose for KITTI files)",
+            "sequence_key": "folder or file name to look for instead of the sequence id",
+            "seed": "the job's seed, set by the runner; picks the seed-N file",
+        }
 
     def check_params(self, params: Mapping[str, Any]) -> dict[str, Any]:
         """The defaults merged with ``params``, checked. The ``dir`` folder is not looked at:

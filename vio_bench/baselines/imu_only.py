@@ -16,6 +16,7 @@ import numpy as np
 
 from vio_bench.baselines.common.integrator import StrapdownIntegrator
 from vio_bench.baselines.common.strapdown import ImuBias, NavState
+from vio_bench.baselines.param_docs import INIT_DOC, describe
 from vio_bench.core.errors import ConfigError
 from vio_bench.core.events import FrameEvent, ImuEvent, event_stream
 from vio_bench.core.types import Estimate, Sequence
@@ -42,16 +43,16 @@ class ImuOnly:
     divergence_check = False
 
     def default_params(self) -> dict[str, Any]:
-        """Parameters and their defaults.
-
-        Returns:
-            - ``init`` (str, ``"groundtruth"``): initial-state policy, ``"groundtruth"`` (pose,
-              velocity and biases at the first frame) or ``"groundtruth-pose-only"`` (pose;
-              zero velocity and biases). See :mod:`vio_bench.estimator.initial`.
-            - ``max_position_m`` (float, ``1e6``): the run fails as diverged when the position
-              gets farther than this from the initial position, m.
-        """
+        """Parameters and their defaults (:meth:`describe_params` says what each means)."""
         return {"init": DEFAULT_INIT, "max_position_m": 1.0e6}
+
+    def describe_params(self) -> dict[str, str]:
+        """``key -> meaning [unit]`` for every key of :meth:`default_params`."""
+        return {
+            "init": INIT_DOC,
+            "max_position_m": describe("the run fails as diverged when the position gets "
+                                       "farther than this from the initial position", "m"),
+        }
 
     def check_params(self, params: Mapping[str, Any]) -> dict[str, Any]:
         """The defaults merged with ``params``, checked.

@@ -12,6 +12,11 @@ from typing import Any
 DOC = "doc"
 UNIT = "unit"
 
+#: The meaning of the ``init`` parameter every baseline has
+#: (:mod:`vio_bench.estimator.initial`).
+INIT_DOC = ("initial-state policy: 'groundtruth' (pose, velocity and biases at the start frame) "
+            "or 'groundtruth-pose-only' (pose; velocity and biases zero)")
+
 
 def param(default: Any, doc: str, unit: str = "") -> Any:
     """A dataclass field with a default, its meaning and its unit.

@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from vio_bench.baselines.param_docs import INIT_DOC
 from vio_bench.core.events import FrameEvent, event_stream
 from vio_bench.core.types import Estimate, Sequence
 from vio_bench.estimator.initial import DEFAULT_INIT, check_init_mode, initialise
@@ -29,14 +30,13 @@ class ZeroMotion:
     divergence_check = False
 
     def default_params(self) -> dict[str, Any]:
-        """Parameters and their defaults.
-
-        Returns:
-            - ``init`` (str, ``"groundtruth"``): initial-state policy (see
-              :mod:`vio_bench.estimator.initial`); only the pose matters here, so both
-              modes give the same poses and differ only in the recorded initial state.
-        """
+        """Parameters and their defaults (:meth:`describe_params` says what each means)."""
         return {"init": DEFAULT_INIT}
+
+    def describe_params(self) -> dict[str, str]:
+        """``key -> meaning`` for every key of :meth:`default_params`."""
+        return {"init": INIT_DOC + "; only the pose is used, so both modes give the same "
+                "poses and differ only in the recorded initial state"}
 
     def check_params(self, params: Mapping[str, Any]) -> dict[str, Any]:
         """The defaults merged with ``params``, checked.

@@ -14,7 +14,7 @@ from collections.abc import Mapping
 from dataclasses import asdict, dataclass, fields
 from typing import Any
 
-from vio_bench.baselines.param_docs import field_docs, param
+from vio_bench.baselines.param_docs import INIT_DOC, field_docs, param
 from vio_bench.baselines.vo_mono.params import vo_default_params, vo_param_docs
 from vio_bench.core.errors import ConfigError
 from vio_bench.estimator.initial import DEFAULT_INIT
@@ -35,13 +35,11 @@ class FilterParams:
     """
 
     init: str = param(
-        DEFAULT_INIT,
-        "initial-state policy (vio_bench.estimator.initial); with 'groundtruth-pose-only' "
-        "velocity and biases start at zero and their sigmas are raised to at least 1 m/s, "
-        "0.01 rad/s and 0.2 m/s^2")
+        DEFAULT_INIT, INIT_DOC + "; with 'groundtruth-pose-only' the velocity and bias sigmas "
+        "are raised to at least 1 m/s, 0.01 rad/s and 0.2 m/s^2")
     imu_noise_scale: float = param(1.0, "factor on the calibration's IMU noise sigmas")
     vo_sigma_pos_m: float = param(
-        0.03, "noise of a VO position, in metres (times the scale in VO units)", "m")
+        0.03, "noise of a VO position (times the scale in VO units)", "m")
     vo_sigma_rot_deg: float = param(0.5, "noise of a VO rotation", "deg")
     # Odometry errors grow with the distance: a fixed sigma would trust the 10 m a car
     # drives in a second as much as a MAV's 1 m.

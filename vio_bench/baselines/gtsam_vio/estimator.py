@@ -24,7 +24,12 @@ from typing import Any
 import numpy as np
 
 from vio_bench.baselines.gtsam_vio.imu import effective_noise
-from vio_bench.baselines.gtsam_vio.params import default_params, params_doc, split_params
+from vio_bench.baselines.gtsam_vio.params import (
+    default_params,
+    param_docs,
+    params_doc,
+    split_params,
+)
 from vio_bench.baselines.gtsam_vio.pipeline import VioPipeline
 from vio_bench.core.events import FrameEvent, ImuEvent, event_stream
 from vio_bench.core.types import Calibration, Estimate, PinholeCamera, Sequence
@@ -63,10 +68,9 @@ class GtsamVio:
         """
         return default_params()
 
-    @staticmethod
-    def describe_params() -> str:
-        """One line per parameter: ``key (type, default): meaning``."""
-        return params_doc()
+    def describe_params(self) -> dict[str, str]:
+        """``key -> meaning [unit]`` for every key of :meth:`default_params`."""
+        return param_docs()
 
     def check_params(self, params: Mapping[str, Any]) -> dict[str, Any]:
         """The defaults merged with ``params``, checked.

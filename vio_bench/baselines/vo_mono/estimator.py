@@ -23,7 +23,13 @@ from typing import Any
 
 import numpy as np
 
-from vio_bench.baselines.vo_mono.params import build_vo, check_vo_params, vo_default_params
+from vio_bench.baselines.param_docs import INIT_DOC
+from vio_bench.baselines.vo_mono.params import (
+    build_vo,
+    check_vo_params,
+    vo_default_params,
+    vo_param_docs,
+)
 from vio_bench.core import se3
 from vio_bench.core.errors import EstimatorFailure
 from vio_bench.core.events import FrameEvent, event_stream
@@ -51,17 +57,16 @@ class VoMono:
     version = "1.2.0"
 
     def default_params(self) -> dict[str, Any]:
-        """Parameters and their defaults.
-
-        Returns:
-            - ``init`` (str, ``"groundtruth"``): initial-state policy (see
-              :mod:`vio_bench.estimator.initial`); gives the pose held before the
-              first session.
-            - ``vo_*``: odometry tuning (:class:`~vio_bench.baselines.vo_mono.odometry.VoParams`).
-            - ``frontend_*``: feature tracker tuning
-              (:class:`~vio_bench.baselines.frontend.FrontendParams`).
-        """
+        """Parameters and their defaults: ``init``, then the odometry's ``vo_*``
+        (:class:`~vio_bench.baselines.vo_mono.odometry.VoParams`) and the tracker's
+        ``frontend_*`` (:class:`~vio_bench.baselines.frontend.FrontendParams`).
+        :meth:`describe_params` says what each means, with its unit."""
         return {"init": DEFAULT_INIT, **vo_default_params()}
+
+    def describe_params(self) -> dict[str, str]:
+        """``key -> meaning [unit]`` for every key of :meth:`default_params`."""
+        return {"init": INIT_DOC + "; gives the pose held before the first session",
+                **vo_param_docs()}
 
     def check_params(self, params: Mapping[str, Any]) -> dict[str, Any]:
         """The defaults merged with ``params``, checked.
