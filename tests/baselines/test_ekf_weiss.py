@@ -452,9 +452,8 @@ def test_params_are_documented_and_checked():
     plain, calib = EkfWeiss().default_params(), EkfWeissCalib().default_params()
     assert set(plain) < set(calib)
     assert {"calib_sigma_rot_deg", "calib_sigma_td_ms"} <= set(calib) - set(plain)
-    for key in calib:
-        if not key.startswith(("vo_", "frontend_")):
-            assert key in EkfWeiss.default_params.__doc__, key
+    assert list(EkfWeissCalib().describe_params()) == list(calib)
+    assert list(EkfWeiss().describe_params()) == list(plain)
     with pytest.raises(ConfigError, match="unknown parameter"):
         EkfWeiss().run(None, {"no_such_param": 1})  # type: ignore[arg-type]
     with pytest.raises(ConfigError, match="vo_sigma_pos_rel"):

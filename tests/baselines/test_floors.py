@@ -151,10 +151,7 @@ def test_without_ground_truth_the_run_fails_with_a_reason(seq, cls):
 def test_estimator_attributes_and_documented_params(cls):
     est = cls()
     assert isinstance(est.name, str) and isinstance(est.version, str)
-    params = est.default_params()
-    doc = type(est).default_params.__doc__
-    for key in params:
-        assert f"``{key}``" in doc, f"{key} is not documented"
+    assert list(est.describe_params()) == list(est.default_params())
 
 
 def test_frames_before_the_ground_truth_get_no_pose(motion):
