@@ -163,6 +163,8 @@ class ModelConfig:
         if not 0.0 <= self.feature_dropout < 1.0:
             raise ConfigError(f"feature_dropout must be in [0, 1), got {self.feature_dropout}")
         object.__setattr__(self, "input_hw", tuple(int(x) for x in self.input_hw))
+        for key in ("imu_scale", "head_scale", "encoder"):  # lists (JSON, KEY=VALUE) too
+            object.__setattr__(self, key, tuple(getattr(self, key)))
 
     @property
     def use_imu(self) -> bool:
@@ -203,9 +205,6 @@ class ModelConfig:
             raise ConfigError(f"model config has unknown keys: {', '.join(sorted(extra))}")
         if "encoder" in kw:
             kw["encoder"] = tuple(ConvSpec(**c) for c in kw["encoder"])
-        for key in ("input_hw", "imu_scale", "head_scale"):
-            if key in kw:
-                kw[key] = tuple(kw[key])
         return cls(**kw)
 
     def with_(self, **changes: Any) -> ModelConfig:

@@ -18,6 +18,7 @@ flow magnitudes.
 from __future__ import annotations
 
 import csv
+import inspect
 import logging
 import math
 import time
@@ -196,11 +197,13 @@ def flow_pretrain_main(
     threads: int = 2,
     max_gap: int = 2,
     finest_stride: int = 8,
+    extra_card: dict | None = None,
 ) -> FlowResult:
     """Pretrain the encoder of ``preset`` on exact flow (the CLI's ``vio-bench train flow``).
 
     Writes ``OUT/NAME.pt`` (encoder + decoder state dict; default name ``flow-<preset>``) with
-    its card (``kind: "flow"``, validation EPE) and ``OUT/NAME-curves.csv``.
+    its card (``kind: "flow"``, validation EPE, and ``extra_card``'s fields) and
+    ``OUT/NAME-curves.csv``.
 
     Raises:
         ConfigError: a dataset other than ``synthetic`` (exact flow needs the simulator).
@@ -246,7 +249,8 @@ def flow_pretrain_main(
             "data": {**spec.to_dict(), "n_pairs": n_pairs, "n_val_pairs": n_val_pairs,
                      "max_gap": max_gap, "input_hw": list(hw)},
             "training": {"optimizer": "adam", "lr": lr, "batch_size": batch_size,
-                         "epochs": epochs, "minutes": minutes, "finest_stride": finest_stride}}
+                         "epochs": epochs, "minutes": minutes, "finest_stride": finest_stride},
+            **(extra_card or {})}
     with open(curves, "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["epoch", "step", "elapsed_s", "train_loss", "val_epe_px"])
@@ -285,6 +289,14 @@ def flow_pretrain_main(
     if not path.exists():
         save_checkpoint(model, path, {**card, "validation": {"epe_px": evaluate()}})
     return FlowResult(path, curves, best, step, time.perf_counter() - start)
+
+
+def flow_option_defaults() -> dict[str, object]:
+    """The options of ``vio-bench train flow --option KEY=VALUE`` and their defaults: the
+    keyword-only parameters of :func:`flow_pretrain_main` but ``name`` and ``extra_card``."""
+    params = inspect.signature(flow_pretrain_main).parameters.values()
+    return {p.name: p.default for p in params if p.kind is inspect.Parameter.KEYWORD_ONLY
+            and p.name not in ("name", "extra_card")}
 
 
 def load_pretrained_encoder(encoder: FlowEncoder, path: Path | str) -> None:

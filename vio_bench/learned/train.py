@@ -15,7 +15,6 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from vio_bench.core.errors import ConfigError
 from vio_bench.learned.train_data import DataSpec, synthetic_spec
 from vio_bench.learned.train_loop import CURVE_FIELDS, TrainResult, train_model, train_step
 from vio_bench.learned.train_options import TrainOptions
@@ -43,6 +42,7 @@ def train_main(
     train_duration_s: float | None = 30.0,
     val_duration_s: float | None = 30.0,
     model_options: dict[str, Any] | None = None,
+    extra_card: dict[str, Any] | None = None,
     **options: Any,
 ) -> TrainResult:
     """Train ``vinet`` or ``vnet`` (the CLI's ``vio-bench train vinet|vnet``).
@@ -61,8 +61,14 @@ def train_main(
         n_train, n_val: synthetic split sizes (sequences ``train-0..``, ``val-0..``).
         train_sequences, val_sequences: explicit sequence names (override ``n_train``/``n_val``).
         train_duration_s, val_duration_s: synthetic sequence lengths (``None``: 60 s).
-        model_options: overrides of the preset's :class:`~vio_bench.learned.config.ModelConfig`.
-        options: further :class:`TrainOptions` fields (``batch_size``, ``window``, ``lr``...).
+        model_options: overrides of the preset's :class:`~vio_bench.learned.config.ModelConfig`
+            (text or typed, :func:`~vio_bench.learned.option_values.model_option_values`).
+        options: further :class:`TrainOptions` fields (``batch_size``, ``window``, ``lr``...;
+            text or typed, :func:`~vio_bench.learned.option_values.train_option_values`).
+        extra_card: more model-card fields (a recipe run records its stage).
+
+    Raises:
+        ConfigError: an unknown option or a value that does not convert.
 
     Returns:
         :class:`TrainResult`.
@@ -70,13 +76,11 @@ def train_main(
     from vio_bench import perturb
     from vio_bench.learned.config import preset_config
     from vio_bench.learned.model import VINet
+    from vio_bench.learned.option_values import model_option_values, train_option_values
 
-    unknown = set(options) - set(TrainOptions.__dataclass_fields__)
-    if unknown:
-        raise ConfigError(f"unknown training option(s): {', '.join(sorted(unknown))}")
     opts = TrainOptions(loss=loss, augment=augment, epochs=epochs, minutes=minutes, seed=seed,
-                        **options)
-    cfg = preset_config(preset, kind, **(model_options or {}))
+                        **train_option_values(options))
+    cfg = preset_config(preset, kind, **model_option_values(model_options or {}))
     if dataset.partition(":")[0] == "synthetic":
         spec = synthetic_spec(dataset, n_train, n_val, train_duration_s, val_duration_s)
         if train_sequences or val_sequences:
@@ -91,4 +95,4 @@ def train_main(
 
     torch.manual_seed(seed)
     model = VINet(cfg)
-    return train_model(model, spec, opts, out, name, {"preset": preset})
+    return train_model(model, spec, opts, out, name, {"preset": preset, **(extra_card or {})})

@@ -6,7 +6,10 @@ recipe stage, except those that have a flag of their own (:data:`FLAG_FIELDS`).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+import os
+from dataclasses import dataclass, fields
+from typing import Any
 
 from vio_bench.core.errors import ConfigError
 from vio_bench.learned.data import check_imu_bias_mode
@@ -94,6 +97,7 @@ class TrainOptions:
     load_workers: int = 1
 
     def __post_init__(self) -> None:
+        self._check_optional_types()
         checks = ((self.loss, LOSS_MODES, "loss"), (self.joint_mode, JOINT_MODES, "joint_mode"),
                   (self.origin, ORIGINS, "origin"), (self.optimizer, OPTIMIZERS, "optimizer"),
                   (self.augment_every, AUGMENT_EVERY, "augment_every"))
@@ -122,3 +126,38 @@ class TrainOptions:
             raise ConfigError("give init_encoder or init_weights, not both (the whole "
                               "checkpoint already holds an encoder)")
 
+    def _check_optional_types(self) -> None:
+        """Fields whose default is ``None`` take any JSON value from text (the ``KEY=VALUE``
+        grammar's rule), so their types are checked here; an integral float counts as an
+        integer (``1e3``), a path as text."""
+        for key in ("epochs", "steps", "val_every_steps"):
+            value = getattr(self, key)
+            if isinstance(value, float) and value.is_integer():
+                object.__setattr__(self, key, int(value))
+            elif value is not None and (not isinstance(value, int) or isinstance(value, bool)):
+                raise ConfigError(f"{key}: expected an integer, got {value!r}")
+        for key in ("minutes", "ema_decay"):
+            value = getattr(self, key)
+            if value is not None and (not isinstance(value, int | float)
+                                      or isinstance(value, bool) or not math.isfinite(value)):
+                raise ConfigError(f"{key}: expected a number, got {value!r}")
+        for key in ("init_encoder", "init_weights"):
+            value = getattr(self, key)
+            if isinstance(value, os.PathLike):
+                object.__setattr__(self, key, os.fspath(value))
+            elif value is not None and not isinstance(value, str):
+                raise ConfigError(f"{key}: expected a file path, got {value!r}")
+
+
+#: Fields that ``vio-bench train`` sets with a flag of its own (and a recipe stage with a
+#: key of its own), not with ``--option``.
+FLAG_FIELDS: dict[str, str] = {
+    "loss": "--loss", "augment": "--augment", "epochs": "--epochs", "minutes": "--minutes",
+    "steps": "--steps", "seed": "--seed", "init_encoder": "--init-encoder",
+    "init_weights": "--init-weights",
+}
+
+
+def option_defaults() -> dict[str, Any]:
+    """Every :class:`TrainOptions` field and its default."""
+    return {f.name: f.default for f in fields(TrainOptions)}
