@@ -505,26 +505,61 @@ def _json_safe(v: Any) -> Any:
     return str(v)
 
 
+class TrainKind(StrEnum):
+    """What ``train`` trains (``vio_bench.learned.stage.TRAIN_KINDS``)."""
+
+    VINET = "vinet"
+    VNET = "vnet"
+    FLOW = "flow"
+
+
+class ModelPreset(StrEnum):
+    """Learned-model presets (``vio_bench.learned.config.PRESETS``)."""
+
+    SMALL = "small"
+    PAPER = "paper"
+    TINY = "tiny"
+
+
+class TrainLoss(StrEnum):
+    """Training losses (``vio_bench.learned.losses.LOSS_MODES``)."""
+
+    JOINT = "joint"
+    F2F = "f2f"
+    SE3 = "se3"
+
+
 @app.command()
 def train(
-    kind: Annotated[str, typer.Argument(help="vinet, vnet, or flow (encoder pretraining on "
-                                        "the simulator's exact optical flow).")],
-    out: Annotated[Path, typer.Option(help="Output folder (checkpoint, model card, curves).")]
+    kind: Annotated[TrainKind | None, typer.Argument(
+        help="vinet, vnet, or flow (encoder pretraining on the simulator's exact optical "
+        "flow). Not with --recipe.", show_default=False)] = None,
+    out: Annotated[Path, typer.Option(help="Output folder (checkpoint, model card, curves; "
+                                      "with --recipe one folder per stage).")]
     = Path("vio-bench-train"),
-    preset: Annotated[str, typer.Option(help="Model preset: small, paper or tiny.")] = "small",
+    recipe: Annotated[str | None, typer.Option(
+        help="Run the stage tables of a recipe file (TOML) in order into OUT/STAGE/; run "
+        "again to resume. A shipped recipe by name: vinet, vinet-aug, vnet, flow-small.")]
+    = None,
+    preset: Annotated[ModelPreset, typer.Option(help="Model preset.")] = ModelPreset.SMALL,
     dataset: Annotated[str, typer.Option(help="Dataset spec without a split.")]
     = "synthetic:euroc-like",
-    name: Annotated[str | None, typer.Option(help="File stem of the outputs.")] = None,
-    loss: Annotated[str, typer.Option(help="f2f, se3 or joint (vinet/vnet).")] = "joint",
+    name: Annotated[str | None, typer.Option(
+        help="File stem of the outputs.",
+        show_default="vinet or vnet, plus -aug with --augment; flow-PRESET")] = None,
+    loss: Annotated[TrainLoss, typer.Option(
+        help="joint (Algorithm 1), f2f (frame-to-frame se(3)) or se3 (full SE(3) pose); "
+        "vinet/vnet.")] = TrainLoss.JOINT,
     augment: Annotated[str, typer.Option(help="Calibration augmentation ranges, e.g. "
                                          "rot=0:20deg,dt=0:50ms.")] = "none",
-    epochs: Annotated[int | None, typer.Option(help="Stop after this many epochs.")] = None,
-    minutes: Annotated[float | None, typer.Option(help="Stop after this many minutes "
-                                                  "(default 40, none with --steps).")]
-    = None,
-    steps: Annotated[int | None, typer.Option(help="Stop after this many iterations (vinet/"
-                                              "vnet; a budget that reproduces on any "
-                                              "machine).")] = None,
+    epochs: Annotated[int | None, typer.Option(help="Stop after this many epochs.",
+                                               show_default="no limit")] = None,
+    minutes: Annotated[float | None, typer.Option(
+        help="Stop after this many minutes of training.",
+        show_default="40 for vinet/vnet, none with --steps; 15 for flow")] = None,
+    steps: Annotated[int | None, typer.Option(
+        help="Stop after this many iterations (vinet/vnet; a budget that reproduces on any "
+        "machine).", show_default="no limit")] = None,
     seed: Annotated[int, typer.Option(help="Training seed.")] = 0,
     train_sequences: Annotated[int, typer.Option(help="Number of synthetic training "
                                                  "sequences (train-0 ...; vinet/vnet).")] = 48,
@@ -536,68 +571,70 @@ def train(
                                                 "sequence (vinet/vnet; longer ones pick the "
                                                 "kept checkpoint more reliably).")] = 30.0,
     init_encoder: Annotated[Path | None, typer.Option(help="Encoder weights: a `train flow` "
-                                                      "checkpoint or a FlowNetS file.")] = None,
+                                                      "checkpoint or a FlowNetS file.",
+                                                      show_default="random")] = None,
     init_weights: Annotated[Path | None, typer.Option(help="Start from a whole checkpoint of "
                                                       "the same model (continue or "
-                                                      "fine-tune).")] = None,
-    option: Annotated[list[str] | None, typer.Option("--option", help="Training option "
-                                                     "KEY=VALUE, e.g. batch_size=8.")] = None,
-    model: Annotated[list[str] | None, typer.Option("--model", help="Model option "
-                                                    "KEY=VALUE, e.g. gyro_residual=false.")]
+                                                      "fine-tune).", show_default="none")]
     = None,
+    option: Annotated[list[str] | None, typer.Option(
+        "--option", help="Training option KEY=VALUE, e.g. batch_size=8 or "
+        "keep_checkpoints=yes (flow: its own options, e.g. n_pairs=1000); values as "
+        "run --param reads them.")] = None,
+    model: Annotated[list[str] | None, typer.Option(
+        "--model", help="Model option KEY=VALUE, e.g. gyro_residual=false.")] = None,
 ) -> None:
-    """Train the learned model (vinet, vnet) or pretrain its encoder on optical flow (flow)."""
+    """Train the learned model (vinet, vnet), pretrain its encoder on optical flow (flow),
+    or run a training recipe (--recipe)."""
     _setup_logging(True)
     with _bad_input():
         from vio_bench.core.errors import ConfigError
 
-        options = dict(_key_values(option or [], "--option"))
-        if kind == "flow":
-            from vio_bench.learned.flow_pretrain import flow_pretrain_main
+        if recipe is not None:
+            given = {"KIND": kind, "--name": name, "--epochs": epochs, "--minutes": minutes,
+                     "--steps": steps, "--init-encoder": init_encoder,
+                     "--init-weights": init_weights, "--option": option, "--model": model}
+            extra = [flag for flag, value in given.items() if value is not None]
+            if extra:
+                raise ConfigError(f"--recipe sets every stage itself; drop "
+                                  f"{', '.join(extra)}")
+            from vio_bench.learned.recipe import read_recipe, run_recipe
 
-            flow = flow_pretrain_main(preset, dataset, out, epochs=epochs,
-                                      minutes=15.0 if minutes is None else minutes, seed=seed,
-                                      name=name, **options)
-            typer.echo(f"wrote {flow.checkpoint} (validation EPE {flow.best_val_epe_px:.3f} px)")
+            def report_stage(outcome) -> None:
+                what = "skipped" if outcome.skipped else "done"
+                typer.echo(f"stage {outcome.name}: {what}, {outcome.summary}; carries "
+                           f"{outcome.carried}")
+
+            outcomes = run_recipe(read_recipe(recipe), out, report_stage)
+            typer.echo(f"recipe done: {outcomes[-1].carried}")
             return
-        if kind not in ("vinet", "vnet"):
-            raise ConfigError(f"cannot train '{kind}'; expected vinet, vnet or flow")
-        from vio_bench.learned.train import train_main
+        if kind is None:
+            raise ConfigError("give KIND (vinet, vnet or flow) or --recipe FILE")
+        from vio_bench.learned.stage import command_stage, train_stage
 
-        if init_encoder is not None:
-            options["init_encoder"] = str(init_encoder)
-        if init_weights is not None:
-            options["init_weights"] = str(init_weights)
-        if steps is not None:
-            options["steps"] = steps
-        if minutes is None and steps is None:
-            minutes = 40.0
-        result = train_main(kind, preset, dataset, out, loss, augment, epochs, minutes, seed,
-                            name=name,
-                            n_train=train_sequences, n_val=val_sequences,
-                            train_duration_s=train_duration, val_duration_s=val_duration,
-                            model_options=dict(_key_values(model or [], "--model")) or None,
-                            **options)
+        stage = command_stage(
+            kind.value, minutes, steps, _key_values(option or [], "--option"),
+            _key_values(model or [], "--model"), preset=preset.value, dataset=dataset,
+            file_name=name, loss=loss.value, augment=augment, epochs=epochs, seed=seed,
+            train_sequences=train_sequences, val_sequences=val_sequences,
+            train_duration=train_duration, val_duration=val_duration,
+            init_encoder=None if init_encoder is None else str(init_encoder),
+            init_weights=None if init_weights is None else str(init_weights))
+        result = train_stage(stage, out)
+    if stage.kind == "flow":
+        typer.echo(f"wrote {result.checkpoint} (validation EPE {result.best_val_epe_px:.3f} px)")
+        return
     typer.echo(f"wrote {result.checkpoint} (validation ATE {result.best_val_ate_m:.3f} m, "
                f"{result.epochs} epochs, {result.elapsed_s / 60:.1f} min); curves {result.curves}")
 
 
-def _key_values(items: list[str], flag: str) -> list[tuple[str, Any]]:
-    """``KEY=VALUE`` strings to pairs; values parsed as JSON where they can be (numbers,
-    true/false), otherwise kept as text."""
-    from vio_bench.core.errors import ConfigError
+def _key_values(items: list[str], flag: str) -> dict[str, str]:
+    """``KEY=VALUE`` strings to ``{key: text}`` (a later key wins). The text is converted
+    later, by the one grammar (``vio_bench.core.keyvalue``), to the type of the key's
+    default, so ``--option`` and ``--model`` read values as ``run --param`` does."""
+    from vio_bench.core.keyvalue import split_key_value
 
-    pairs = []
-    for item in items:
-        key, eq, value = item.partition("=")
-        if not eq or not key.strip():
-            raise ConfigError(f"{flag} '{item}': expected KEY=VALUE")
-        try:
-            parsed: Any = json.loads(value)
-        except ValueError:
-            parsed = value
-        pairs.append((key.strip(), parsed))
-    return pairs
+    return dict(split_key_value(item, flag) for item in items)
 
 
 @data_app.command("make")
