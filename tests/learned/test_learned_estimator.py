@@ -46,7 +46,7 @@ def test_missing_checkpoint_names_the_file_and_the_training_command(tmp_path, mo
     assert str(tmp_path / "checkpoints" / "vinet-aug.pt") in msg
     assert str(tmp_path / "checkpoints" / "vinet-aug.json") in msg
     assert "vio-bench train vinet" in msg and "--augment rot=0:20deg" in msg
-    assert "checkpoints/README.md" in msg
+    assert "checkpoints/README.md" in msg and "vio-bench train --recipe vinet-aug" in msg
     with pytest.raises(ConfigError, match="nope.pt"):
         VINetEstimator().run(seq, {"checkpoint": str(tmp_path / "nope.pt")})
 
@@ -203,3 +203,13 @@ def test_the_fingerprint_follows_the_weights_file(tmp_path, monkeypatch):
     monkeypatch.setattr(est_mod, "CHECKPOINT_DIR", tmp_path / "none-here")
     with pytest.raises(EstimatorFailure, match="checkpoint file missing"):
         est.fingerprint({})
+
+
+@pytest.mark.parametrize("cls", [VINetEstimator, VINetAugEstimator, VNetEstimator])
+def test_describe_params_gives_every_default_key_a_meaning(cls):
+    est = cls()
+    docs = est.describe_params()
+    assert list(docs) == list(est.default_params())
+    assert all(isinstance(v, str) and len(v) > 10 for v in docs.values())
+    assert docs["max_position_m"].endswith("[m]")
+    assert f"checkpoints/{est.name}.pt" in docs["checkpoint"]

@@ -102,24 +102,29 @@ class LearnedEstimator:
     train_args = ""
 
     def default_params(self) -> dict[str, Any]:
-        """Parameters and their defaults.
-
-        Returns:
-            - ``checkpoint`` (str, ``""``): weights file; ``""`` means the shipped
-              ``vio_bench/learned/checkpoints/<name>.pt`` (its ``.json`` card beside it).
-            - ``init`` (str, ``"groundtruth"``): initial-state policy: the start pose, and the
-              IMU biases where ``imu_bias`` asks for them.
-            - ``imu_bias`` (str, ``"imu"``): what is taken off every IMU sample before the
-              network and its gyro prior see it: ``"imu"`` (the initial state's gyro and
-              accelerometer biases, as the classical estimators start from them),
-              ``"gyro"`` (its gyro bias only) or ``"none"`` (the raw samples, which is what
-              the shipped ``vinet-aug`` was trained on). With ``init=groundtruth-pose-only`` the
-              biases are zero and nothing is removed.
-            - ``threads`` (int, ``1``): torch CPU threads (jobs run in parallel processes).
-            - ``max_position_m`` (float, ``1e6``): fail as diverged beyond this distance, m.
-        """
+        """Parameters and their defaults (:meth:`describe_params` says what each means)."""
         return {"checkpoint": "", "init": DEFAULT_INIT, "imu_bias": "imu", "threads": 1,
                 "max_position_m": 1.0e6}
+
+    def describe_params(self) -> dict[str, str]:
+        """``key -> meaning [unit]`` for every key of :meth:`default_params`."""
+        return {
+            "checkpoint": f"weights file (.pt, its .json model card beside it); '' means the "
+                          f"shipped vio_bench/learned/checkpoints/{self.name}.pt",
+            "init": "initial-state policy: 'groundtruth' (pose, velocity and biases at the "
+                    "start frame) or 'groundtruth-pose-only' (pose; velocity and biases zero)",
+            "imu_bias": self._imu_bias_doc(),
+            "threads": "torch CPU threads (jobs run in parallel processes)",
+            "max_position_m": "the run fails as diverged when the position gets farther than "
+                              "this from the initial position [m]",
+        }
+
+    def _imu_bias_doc(self) -> str:
+        return ("what comes off every IMU sample before the network and its gyro prior see "
+                "it: 'imu' (the initial state's gyro [rad/s] and accelerometer [m/s^2] "
+                "biases, as the classical estimators start from them), 'gyro' (its gyro bias "
+                "only) or 'none' (the raw samples); with init=groundtruth-pose-only the "
+                "biases are zero")
 
     def train_command(self, out_dir: Path) -> str:
         return (f"vio-bench train {self.arch} --preset small --dataset synthetic:euroc-like "
@@ -134,9 +139,10 @@ class LearnedEstimator:
         missing = [p for p in (path, card_path(path)) if not p.is_file()]
         if missing:
             what = " and ".join(str(p) for p in missing)
-            msg = (f"{self.name}: checkpoint file missing: {what}; train it with: "
-                   f"{self.train_command(path.parent)} (the shipped models' recipe, with "
-                   f"the flow-pretrained encoder: vio_bench/learned/checkpoints/README.md)")
+            msg = (f"{self.name}: checkpoint file missing: {what}; remake the shipped one "
+                   f"with: vio-bench train --recipe {self.name} --out DIR (its stages: "
+                   f"vio_bench/learned/checkpoints/README.md), or train a short one with: "
+                   f"{self.train_command(path.parent)}")
             if given:
                 raise ConfigError(msg)
             raise EstimatorFailure(msg)
@@ -292,3 +298,6 @@ class VNetEstimator(LearnedEstimator):
     name = "vnet"
     arch = "vnet"
     version = "1.0.0"  # without the IMU branch, imu_bias changes nothing
+
+    def _imu_bias_doc(self) -> str:
+        return "no effect: vnet reads no IMU samples (kept so that one --param sets every model)"
