@@ -7,8 +7,9 @@ sequence through the time-ordered event stream: at every frame after the start f
 one step of the network on the pair (previous frame, this frame) with every IMU sample since
 the previous frame, carrying the recurrent state, so it is causal by construction. By
 default the initial state's IMU biases are taken off every sample first (``imu_bias``), as
-the classical estimators start from them; the shipped ``vinet-aug`` was trained on raw
-samples, the shipped ``vinet``'s last training stage on samples with the biases removed.
+the classical estimators start from them. The shipped ``vinet`` was trained on samples with
+those biases removed, ``vinet-aug`` and ``vnet`` on raw samples (their recipes are in
+``vio_bench/learned/recipes/``).
 
 Convention: the network predicts the IMU body frame's motion ``T_I0_I(k)`` relative to the
 start frame (the ground truth is ``T_W_I``), so the estimate is ``T_W_I(k) = T_W_I0 @

@@ -52,13 +52,14 @@ class TrainOptions:
         val_every_steps: also validate (and checkpoint) every this many steps within an epoch
             (``None``: at the end of each epoch only).
         imu_bias: what comes off the IMU samples of training and validation: ``none`` (the
-            raw samples; the shipped ``vinet-aug`` and ``vnet``), ``gyro`` or ``imu`` (the
-            ground-truth initial biases, as the learned estimators' ``imu_bias`` parameter
-            takes them off; ``vinet``'s last stage).
+            raw samples), ``gyro`` or ``imu`` (the ground-truth initial biases, as the
+            learned estimators' ``imu_bias`` parameter takes them off). The shipped
+            ``vinet`` is trained with ``imu`` (its recipe), ``vinet-aug`` and ``vnet`` with
+            ``none``.
         ema_decay: validate and checkpoint an exponential moving average of the weights
             with this decay per step (:mod:`vio_bench.learned.weight_average`), or ``None``
-            for the raw weights (the shipped ``vinet-aug`` and ``vnet``; ``vinet``'s last
-            stages used ``0.998``).
+            for the raw weights. The shipped ``vinet``'s recipe uses ``0.998``,
+            ``vinet-aug``'s and ``vnet``'s none.
         keep_checkpoints: also write every validated checkpoint as ``OUT/NAME-stepN.pt`` (+
             its card), so that a checkpoint chosen later by another measure than the
             training validation stays on disk.
