@@ -10,8 +10,8 @@ import pytest
 from vio_bench import registry
 from vio_bench.baselines.ekf_weiss import EkfWeiss, EkfWeissCalib
 from vio_bench.baselines.ekf_weiss.params import CalibParams, FilterParams, split_params
-from vio_bench.baselines.param_docs import describe, field_docs, param
 from vio_bench.core.errors import ConfigError
+from vio_bench.estimator.param_docs import describe, field_docs, param
 
 BASELINES = ["ekf-weiss", "ekf-weiss-calib", "external", "gtsam-vio", "gtsam-vio-calib",
              "imu-only", "vo-mono", "zero-motion"]

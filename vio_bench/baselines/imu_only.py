@@ -16,12 +16,12 @@ import numpy as np
 
 from vio_bench.baselines.common.integrator import StrapdownIntegrator
 from vio_bench.baselines.common.strapdown import ImuBias, NavState
-from vio_bench.baselines.param_docs import INIT_DOC, describe
 from vio_bench.core.errors import ConfigError
 from vio_bench.core.events import FrameEvent, ImuEvent, event_stream
 from vio_bench.core.types import Estimate, Sequence
 from vio_bench.estimator.initial import DEFAULT_INIT, check_init_mode, initialise
 from vio_bench.estimator.output import PoseCollector, check_divergence
+from vio_bench.estimator.param_docs import INIT_DOC, describe
 from vio_bench.estimator.params import merge_params
 
 log = logging.getLogger(__name__)

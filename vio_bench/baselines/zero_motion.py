@@ -11,11 +11,11 @@ from typing import Any
 
 import numpy as np
 
-from vio_bench.baselines.param_docs import INIT_DOC
 from vio_bench.core.events import FrameEvent, event_stream
 from vio_bench.core.types import Estimate, Sequence
 from vio_bench.estimator.initial import DEFAULT_INIT, check_init_mode, initialise
 from vio_bench.estimator.output import PoseCollector
+from vio_bench.estimator.param_docs import INIT_DOC
 from vio_bench.estimator.params import merge_params
 
 

@@ -14,10 +14,10 @@ from collections.abc import Mapping
 from dataclasses import asdict, dataclass, fields
 from typing import Any
 
-from vio_bench.baselines.param_docs import INIT_DOC, field_docs, param
 from vio_bench.baselines.vo_mono.params import vo_default_params, vo_param_docs
 from vio_bench.core.errors import ConfigError
 from vio_bench.estimator.initial import DEFAULT_INIT
+from vio_bench.estimator.param_docs import INIT_DOC, field_docs, param
 
 MOTION_CONSTRAINTS = ("auto", "none", "nonholonomic")
 GROUND_MODES = ("auto", "none", "estimated")

@@ -24,7 +24,7 @@ from vio_bench.baselines.frontend.outliers import (
     gyro_inliers,
     rotate_normalised,
 )
-from vio_bench.baselines.frontend.params import FrontendParams, coerce_like
+from vio_bench.baselines.frontend.params import FrontendParams
 from vio_bench.baselines.frontend.tracker import FeatureTracker
 from vio_bench.baselines.frontend.types import TrackedFrame, TrackingStats
 from vio_bench.baselines.frontend.undistort import PointUndistorter
@@ -37,7 +37,6 @@ __all__ = [
     "PointUndistorter",
     "TrackedFrame",
     "TrackingStats",
-    "coerce_like",
     "detect_corners",
     "essential_inliers",
     "gyro_inliers",

@@ -6,8 +6,9 @@ from collections.abc import Mapping
 from dataclasses import dataclass, fields, replace
 from typing import Any
 
-from vio_bench.baselines.param_docs import param
 from vio_bench.core.errors import ConfigError
+from vio_bench.core.keyvalue import coerce_value
+from vio_bench.estimator.param_docs import param
 
 
 @dataclass(frozen=True)
@@ -85,40 +86,5 @@ class FrontendParams:
         for f in fields(self):
             key = prefix + f.name
             if key in values:
-                changes[f.name] = coerce_like(getattr(self, f.name), values[key], key)
+                changes[f.name] = coerce_value(values[key], getattr(self, f.name), key)
         return replace(self, **changes)
-
-
-def coerce_like(default: Any, value: Any, key: str) -> Any:
-    """Convert ``value`` (possibly a string) to the type of ``default``.
-
-    Raises:
-        ConfigError: naming ``key`` when the conversion fails.
-    """
-    try:
-        if isinstance(default, bool):
-            if isinstance(value, str):
-                v = value.strip().lower()
-                if v in ("1", "true", "yes", "on"):
-                    return True
-                if v in ("0", "false", "no", "off"):
-                    return False
-                raise ValueError(value)
-            return bool(value)
-        if isinstance(default, int):
-            if isinstance(value, str):
-                f = float(value)
-            else:
-                f = float(value)
-            if f != int(f):
-                raise ValueError(value)
-            return int(f)
-        if isinstance(default, float):
-            return float(value)
-        if isinstance(default, str):
-            return str(value)
-    except (TypeError, ValueError) as exc:
-        raise ConfigError(
-            f"parameter '{key}': cannot convert {value!r} to {type(default).__name__}"
-        ) from exc
-    return value

@@ -13,9 +13,9 @@ from dataclasses import asdict, dataclass, fields
 from typing import Any
 
 from vio_bench.baselines.frontend.params import FrontendParams
-from vio_bench.baselines.param_docs import INIT_DOC, field_docs, param
 from vio_bench.core.errors import ConfigError
 from vio_bench.estimator.initial import DEFAULT_INIT
+from vio_bench.estimator.param_docs import INIT_DOC, field_docs, param
 
 ROBUST_KERNELS = ("huber", "cauchy", "none")
 

@@ -23,7 +23,6 @@ from typing import Any
 
 import numpy as np
 
-from vio_bench.baselines.param_docs import INIT_DOC
 from vio_bench.baselines.vo_mono.params import (
     build_vo,
     check_vo_params,
@@ -36,6 +35,7 @@ from vio_bench.core.events import FrameEvent, event_stream
 from vio_bench.core.types import Estimate, Sequence
 from vio_bench.estimator.initial import DEFAULT_INIT, check_init_mode, initialise
 from vio_bench.estimator.output import PoseCollector
+from vio_bench.estimator.param_docs import INIT_DOC
 from vio_bench.estimator.params import merge_params
 
 log = logging.getLogger(__name__)

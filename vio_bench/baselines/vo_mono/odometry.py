@@ -30,14 +30,14 @@ from vio_bench.baselines.frontend import (
     FrontendParams,
     KeyframeSelector,
     TrackedFrame,
-    coerce_like,
 )
-from vio_bench.baselines.param_docs import param
 from vio_bench.baselines.vo_mono.bundle import bundle_adjust
 from vio_bench.baselines.vo_mono.geometry import solve_pnp, triangulate
 from vio_bench.baselines.vo_mono.local_map import LocalMap
 from vio_bench.core import se3
+from vio_bench.core.keyvalue import coerce_value
 from vio_bench.core.types import PinholeCamera
+from vio_bench.estimator.param_docs import param
 
 log = logging.getLogger(__name__)
 
@@ -76,7 +76,7 @@ class VoParams:
     def updated(self, values: dict[str, Any], prefix: str = "") -> VoParams:
         """A copy with the fields found in ``values`` under ``prefix + name``."""
         changes = {
-            f.name: coerce_like(getattr(self, f.name), values[prefix + f.name], prefix + f.name)
+            f.name: coerce_value(values[prefix + f.name], getattr(self, f.name), prefix + f.name)
             for f in fields(self)
             if prefix + f.name in values
         }

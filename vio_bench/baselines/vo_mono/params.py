@@ -12,9 +12,9 @@ from dataclasses import asdict
 from typing import Any
 
 from vio_bench.baselines.frontend import FrontendParams
-from vio_bench.baselines.param_docs import field_docs
 from vio_bench.baselines.vo_mono.odometry import MonoVo, VoParams
 from vio_bench.core.types import PinholeCamera, Sequence
+from vio_bench.estimator.param_docs import field_docs
 
 VO_PREFIX = "vo_"
 FRONTEND_PREFIX = "frontend_"

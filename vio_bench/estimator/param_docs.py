@@ -1,4 +1,5 @@
-"""Parameter fields that carry their own meaning and unit, and the descriptions made from them.
+"""Parameter fields that carry their own meaning and unit, and the descriptions made from them
+(for an estimator's optional ``describe_params()`` hook).
 
 A parameter dataclass declares each field with :func:`param`, so the text that
 ``describe_params()`` shows sits next to the default it describes and cannot drift from it.
