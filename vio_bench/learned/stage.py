@@ -113,7 +113,8 @@ def stage_defaults() -> dict[str, Any]:
             for f in fields(Stage)}
 
 
-def make_stage(values: Mapping[str, Any], where: str) -> Stage:
+def make_stage(values: Mapping[str, Any], where: str, options_where: str | None = None,
+               model_where: str | None = None) -> Stage:
     """A checked :class:`Stage` from ``values`` (typed, as a TOML table gives them, or text).
 
     Every value converts to the type of its field's default by the ``KEY=VALUE`` grammar;
@@ -124,6 +125,8 @@ def make_stage(values: Mapping[str, Any], where: str) -> Stage:
     Args:
         values: field -> value; absent fields keep their defaults.
         where: what the values are, for messages (``"recipe x.toml, stage 'stage1'"``).
+        options_where, model_where: the same for the ``options`` and ``model`` values
+            (default: ``where`` and the key).
 
     Raises:
         ConfigError: an unknown key, a value of the wrong type, an invalid setting.
@@ -152,22 +155,24 @@ def make_stage(values: Mapping[str, Any], where: str) -> Stage:
                 kw[key] = coerce_value(value, defaults[key], key)
             except ConfigError as exc:
                 raise ConfigError(f"{where}: {exc}") from None
+    options_where = options_where or f"{where}, options"
+    model_where = model_where or f"{where}, model"
     kind = kw.get("kind", defaults["kind"])
     if kind not in TRAIN_KINDS:
         raise ConfigError(f"{where}: kind '{kind}': expected one of {', '.join(TRAIN_KINDS)}")
     if kind == "flow":
         not_flow = sorted(k for k in kw if k not in _FLOW_KEYS and kw[k] != defaults[k])
         if not_flow:
-            raise ConfigError(f"{where}: a flow stage does not take {', '.join(not_flow)}")
-        kw["options"] = flow_option_values(kw.get("options", {}), f"{where}, options")
+            named = ", ".join(f"{k} (--{k.replace('_', '-')})" for k in not_flow)
+            raise ConfigError(f"{where}: a flow stage does not take {named}")
+        kw["options"] = flow_option_values(kw.get("options", {}), options_where)
     else:
         from vio_bench.learned.train_options import FLAG_FIELDS
 
         elsewhere = {k: f"{flag} (in a recipe stage: the key '{k}')"
                      for k, flag in FLAG_FIELDS.items()}
-        kw["options"] = train_option_values(kw.get("options", {}), f"{where}, options",
-                                            elsewhere)
-        kw["model"] = model_option_values(kw.get("model", {}), f"{where}, model")
+        kw["options"] = train_option_values(kw.get("options", {}), options_where, elsewhere)
+        kw["model"] = model_option_values(kw.get("model", {}), model_where)
     stage = Stage(**kw)
     check_stage(stage, where)
     return stage
@@ -258,7 +263,8 @@ def command_stage(kind: str, minutes: float | None, steps: int | None,
     given = {k: v for k, v in flags.items() if v is not None}
     values = {"kind": kind, "minutes": minutes, "steps": steps, **given, "options": options,
               "model": model}
-    return make_stage({k: v for k, v in values.items() if v is not None}, "train")
+    return make_stage({k: v for k, v in values.items() if v is not None}, "train",
+                      "--option", "--model")
 
 
 def train_stage(stage: Stage, out: Path | str, init_encoder: str | None = None,
