@@ -32,6 +32,7 @@ from vio_bench.core.events import FrameEvent, ImuEvent, event_stream
 from vio_bench.core.types import Estimate, Sequence
 from vio_bench.estimator.initial import DEFAULT_INIT, check_init_mode, initialise
 from vio_bench.estimator.output import PoseCollector, check_divergence
+from vio_bench.estimator.param_docs import INIT_DOC, describe
 from vio_bench.estimator.params import merge_params
 from vio_bench.learned.data import bias_vector, check_imu_bias_mode
 
@@ -112,12 +113,11 @@ class LearnedEstimator:
         return {
             "checkpoint": f"weights file (.pt, its .json model card beside it); '' means the "
                           f"shipped vio_bench/learned/checkpoints/{self.name}.pt",
-            "init": "initial-state policy: 'groundtruth' (pose, velocity and biases at the "
-                    "start frame) or 'groundtruth-pose-only' (pose; velocity and biases zero)",
+            "init": INIT_DOC,
             "imu_bias": self._imu_bias_doc(),
             "threads": "torch CPU threads (jobs run in parallel processes)",
-            "max_position_m": "the run fails as diverged when the position gets farther than "
-                              "this from the initial position [m]",
+            "max_position_m": describe("the run fails as diverged when the position gets "
+                                       "farther than this from the initial position", "m"),
         }
 
     def _imu_bias_doc(self) -> str:
