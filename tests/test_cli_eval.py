@@ -12,6 +12,7 @@ import pytest
 from typer.testing import CliRunner
 
 from vio_bench import cli
+from vio_bench.cli.output import json_text
 from vio_bench.core import so3
 from vio_bench.core.trajectory import Trajectory
 from vio_bench.datasets.tum import write_tum
@@ -92,7 +93,7 @@ def test_json_nulls_the_distance_rpe_of_a_standing_reference(tmp_path):
 def test_the_json_helper_nulls_non_finite_numbers_at_any_depth():
     obj = {"a": math.nan, "b": [1.0, math.inf, {"c": -math.inf, "d": (np.float64("nan"), 2)}],
            "e": np.int64(41), "f": np.array([0.5, np.nan]), "g": Path("x"), "h": True}
-    back = strict_json(cli._json_text(obj))
+    back = strict_json(json_text(obj))
     assert back == {"a": None, "b": [1.0, None, {"c": None, "d": [None, 2]}], "e": 41,
                     "f": [0.5, None], "g": "x", "h": True}
 

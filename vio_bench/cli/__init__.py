@@ -8,24 +8,35 @@ Exit status (:data:`EXIT_CODES_HELP`, also in ``docs/cli.md``): 0 done (failed e
 are results), 1 some job's input failed (``run``) or a folder has errors (``data check``),
 2 bad usage or bad input, 130 interrupted.
 
-Options with a fixed set of values are ``StrEnum`` choices, so ``--help`` lists them and a
-wrong value is a usage error. The lists are written out here, not imported, to keep start-up
-light; ``tests/test_cli_choices.py`` checks they equal the library's.
+Options with a fixed set of values are ``StrEnum`` choices (:mod:`vio_bench.cli.choices`);
+what the commands print is shaped in :mod:`vio_bench.cli.output`.
 """
 
 from __future__ import annotations
 
-import json
 import logging
-import math
 import sys
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator
 from contextlib import contextmanager
-from enum import StrEnum
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated
 
 import typer
+
+from vio_bench.cli.choices import (
+    AlignChoice,
+    DeltaUnitChoice,
+    ExportFormat,
+    MakeKind,
+    ModelPreset,
+    OutputFormat,
+    SyntheticPreset,
+    TableFormat,
+    TableKind,
+    TrainKind,
+    TrainLoss,
+)
+from vio_bench.cli.output import ProgressPrinter, estimator_info, json_text
 
 # Defaults repeated here (not imported) to keep start-up light; tests check they match
 # vio_bench.runner.DEFAULT_DATASET / DEFAULT_RESULTS / DEFAULT_TIMEOUT_S.
@@ -46,67 +57,6 @@ EXIT_CODES_HELP = (
     f"{EXIT_BAD_INPUT}: bad usage or bad input; the message says what is wrong.\n\n"
     f"{EXIT_INTERRUPTED}: interrupted (Ctrl-C). A run resumes when started again."
 )
-
-
-class TableKind(StrEnum):
-    """Robustness tables (``vio_bench.reports.tables``)."""
-
-    CALIBRATION = "calibration"
-    SYNC = "sync"
-    TRANSLATION = "translation"
-
-
-class TableFormat(StrEnum):
-    """Table output formats."""
-
-    MD = "md"
-    CSV = "csv"
-    CSV_NUM = "csv-num"
-    TEX = "tex"
-    HTML = "html"
-
-
-class OutputFormat(StrEnum):
-    """Output of ``estimators``, ``eval`` and ``data info``."""
-
-    TEXT = "text"
-    JSON = "json"
-
-
-class AlignChoice(StrEnum):
-    """Trajectory alignments (``vio_bench.metrics.Alignment``)."""
-
-    POSYAW = "posyaw"
-    SE3 = "se3"
-    SIM3 = "sim3"
-    NONE = "none"
-
-
-class DeltaUnitChoice(StrEnum):
-    """Unit of the RPE step ``--delta``, as evo's ``--delta_unit f|m``."""
-
-    FRAMES = "frames"
-    M = "m"
-
-
-class ExportFormat(StrEnum):
-    """Layouts ``data export`` writes (``vio_bench.datasets.export``)."""
-
-    EUROC = "euroc"
-    TUM = "tum"
-
-
-class MakeKind(StrEnum):
-    """What ``data make`` makes."""
-
-    SYNTHETIC = "synthetic"
-
-
-class SyntheticPreset(StrEnum):
-    """Simulator presets (``vio_bench.datasets.synthetic.PRESETS``)."""
-
-    EUROC_LIKE = "euroc-like"
-    KITTI_LIKE = "kitti-like"
 
 
 app = typer.Typer(
@@ -228,7 +178,7 @@ def run(
             raise ConfigError(f"give either --seeds ({seeds}) or --seed-list ({seed_list}), "
                               "not both")
         seed_arg: int | list[int] = parse_seed_list(seed_list) if seed_list else seeds
-        printer = _ProgressPrinter()
+        printer = ProgressPrinter()
         try:
             summary = run_sweep(
                 dataset=dataset, sequences=_names(sequences), estimators=_names(estimators),
@@ -258,57 +208,6 @@ def run(
             "created or refused a parameter; reasons above); fix it and run the same command "
             "again, they are retried", err=True)
         raise typer.Exit(1)
-
-
-class _ProgressPrinter:
-    """A rich progress bar with one line per finished job."""
-
-    def __init__(self) -> None:
-        from rich.console import Console
-
-        self.console = Console(stderr=True)
-        self._progress: Any = None
-        self._task: Any = None
-
-    def __call__(self, event: Any) -> None:
-        from rich.progress import (
-            BarColumn,
-            MofNCompleteColumn,
-            Progress,
-            TextColumn,
-            TimeElapsedColumn,
-        )
-
-        if event.kind == "plan":
-            skipped = f", {event.skipped} already done" if event.skipped else ""
-            stale = (f" ({event.stale} of them again: their stored rows are from another "
-                     "version of the estimator, the data or the harness)") if event.stale else ""
-            where = f" on {event.executor}" if event.executor else ""
-            self.console.print(f"{event.total} job(s) to run{stale}{skipped}{where}")
-            if event.total:
-                self._progress = Progress(
-                    TextColumn("[progress.description]{task.description}"), BarColumn(),
-                    MofNCompleteColumn(), TimeElapsedColumn(), console=self.console,
-                    transient=False,
-                )
-                self._progress.start()
-                self._task = self._progress.add_task("jobs", total=event.total)
-            return
-        if event.kind == "finished" and event.spec is not None:
-            wall = f" {event.wall_time_s:.1f} s" if event.wall_time_s is not None else ""
-            if event.status == "done":
-                line = f"[green]done[/]   {event.spec.label()}{wall}"
-            else:
-                line = f"[red]failed[/] {event.spec.label()}{wall}: {event.reason}"
-            target = self._progress.console if self._progress else self.console
-            target.print(line, markup=True, highlight=False)
-            if self._progress is not None:
-                self._progress.update(self._task, completed=event.finished)
-
-    def close(self) -> None:
-        if self._progress is not None:
-            self._progress.stop()
-            self._progress = None
 
 
 @app.command()
@@ -360,10 +259,10 @@ def list_estimators(
             raise ConfigError(f"unknown estimator '{name}'; known: "
                               f"{', '.join(reg.names()) or 'none'}")
         by_default = set(reg.default_names())
-        info = [_estimator_info(reg, n, n in by_default)
+        info = [estimator_info(reg, n, n in by_default)
                 for n in ([name] if name is not None else reg.names())]
     if format is OutputFormat.JSON:
-        typer.echo(_json_text(info))
+        typer.echo(json_text(info))
         return
     if not info:
         typer.echo("no estimators registered")
@@ -377,35 +276,6 @@ def list_estimators(
         width = max((len(kv) for kv, d in pairs if d), default=0)
         for kv, desc in pairs:
             typer.echo(f"    {kv:<{width}}  {desc}" if desc else f"    {kv}")
-
-
-def _estimator_info(reg: Any, name: str, run_by_default: bool) -> dict[str, Any]:
-    """What ``vio-bench estimators`` shows of one registered estimator."""
-    try:
-        est = reg.create(name)
-        params = dict(est.default_params())
-    except Exception as exc:  # one broken plugin must not hide the others
-        return {"name": name, "error": f"{type(exc).__name__}: {exc}",
-                "source": reg.source(name), "run_by_default": run_by_default}
-    return {"name": name, "version": str(est.version), "source": reg.source(name),
-            "run_by_default": run_by_default, "params": params,
-            "descriptions": _param_descriptions(est, params)}
-
-
-def _param_descriptions(est: Any, params: Mapping[str, Any]) -> dict[str, str]:
-    """The optional ``describe_params()`` hook's meanings of ``params`` (empty without it)."""
-    describe = getattr(est, "describe_params", None)
-    if describe is None:
-        return {}
-    try:
-        described = describe()
-    except Exception as exc:  # a broken hook must not hide the parameters
-        logging.getLogger(__name__).warning("%s: describe_params() raised %s: %s",
-                                            est.name, type(exc).__name__, exc)
-        return {}
-    if not isinstance(described, Mapping):
-        return {}
-    return {str(k): str(v) for k, v in described.items() if k in params}
 
 
 @app.command(name="eval")
@@ -443,7 +313,7 @@ def eval_files(
         out = evaluate_files(ref_path, est_path, align.value, rpe_delta=delta,
                              rpe_delta_unit=unit)
     if format is OutputFormat.JSON:
-        typer.echo(_json_text(out))
+        typer.echo(json_text(out))
         return
     r, e = out["reference"], out["estimate"]
     typer.echo(f"reference {r['path']} ({r['format']}, {r['poses']} poses)")
@@ -481,52 +351,6 @@ def _eval_paths(ref_arg: Path | None, est_arg: Path | None, ref: Path | None,
         raise typer.BadParameter(f"missing {what}; give REF EST or --ref/--est",
                                  param_hint="'REF EST'")
     return files["--ref"], files["--est"]  # type: ignore[return-value]
-
-
-def _json_text(obj: Any) -> str:
-    """``obj`` as strict JSON text: non-finite numbers become ``null``, at any depth."""
-    return json.dumps(_json_safe(obj), indent=2, allow_nan=False)
-
-
-def _json_safe(v: Any) -> Any:
-    """``v`` with numpy values as Python ones, NaN/inf as ``None`` and other objects as text."""
-    if v is None or isinstance(v, bool | int | str):
-        return v
-    if isinstance(v, float):
-        return v if math.isfinite(v) else None
-    if isinstance(v, Mapping):
-        return {str(k): _json_safe(x) for k, x in v.items()}
-    if isinstance(v, list | tuple):
-        return [_json_safe(x) for x in v]
-    if hasattr(v, "tolist"):  # numpy scalars and arrays
-        return _json_safe(v.tolist())
-    if hasattr(v, "__float__"):
-        return _json_safe(float(v))
-    return str(v)
-
-
-class TrainKind(StrEnum):
-    """What ``train`` trains (``vio_bench.learned.stage.TRAIN_KINDS``)."""
-
-    VINET = "vinet"
-    VNET = "vnet"
-    FLOW = "flow"
-
-
-class ModelPreset(StrEnum):
-    """Learned-model presets (``vio_bench.learned.config.PRESETS``)."""
-
-    SMALL = "small"
-    PAPER = "paper"
-    TINY = "tiny"
-
-
-class TrainLoss(StrEnum):
-    """Training losses (``vio_bench.learned.losses.LOSS_MODES``)."""
-
-    JOINT = "joint"
-    F2F = "f2f"
-    SE3 = "se3"
 
 
 @app.command()
@@ -675,7 +499,7 @@ def data_info(
 
         info = sequence_info(load_sequence(target))
     if format is OutputFormat.JSON:
-        typer.echo(_json_text(info))
+        typer.echo(json_text(info))
     else:
         typer.echo(format_info(info))
 
@@ -777,6 +601,3 @@ def main(argv: list[str] | None = None) -> None:
     """Console-script entry point (``vio-bench``)."""
     app(args=argv if argv is not None else sys.argv[1:], prog_name="vio-bench")
 
-
-if __name__ == "__main__":
-    main()
