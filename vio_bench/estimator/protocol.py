@@ -31,7 +31,12 @@ class Estimator(Protocol):
       (a learned estimator's weights). Stored rows made with another fingerprint are rerun
       (:mod:`vio_bench.runner.fingerprint`; default: ``version``).
     - ``describe_params() -> Mapping[str, str]``: what each parameter means, with its unit;
-      ``vio-bench estimators`` prints it.
+      ``vio-bench estimators`` prints it (:mod:`vio_bench.estimator.param_docs` builds it from
+      documented dataclass fields).
+    - ``divergence_check = False``: the sweep's divergence rule does not fail its rows (the
+      floor rows, whose error is the point).
+    - ``causal = False``: its poses come from elsewhere; the contract test skips the causality
+      check (``external``).
     """
 
     name: str
