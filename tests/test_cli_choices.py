@@ -26,7 +26,7 @@ def _values(choice: type) -> set[str]:
 def test_table_choices_equal_the_reports_library():
     from vio_bench.reports import tables
 
-    kinds = getattr(tables, "TABLE_KINDS", None) or tables.KINDS
+    kinds = tables.TABLE_KINDS
     assert _values(cli.TableKind) == set(kinds)
     assert _values(cli.TableFormat) == set(tables.FORMATS)
 

@@ -119,6 +119,12 @@ def test_a_delta_without_pairs_is_one_error_line(short_pair):
                                      "200 poses; use a smaller delta")
 
 
+@pytest.mark.parametrize("delta", ["0", "-2"])
+def test_a_delta_that_is_not_positive_is_a_usage_error(short_pair, delta):
+    result = runner.invoke(cli.app, ["eval", *map(str, short_pair), "--delta", delta])
+    assert result.exit_code == 2 and "expected a step > 0" in result.output
+
+
 # evo as the reference ---------------------------------------------------------------------
 def evo_rpe(ref_path: Path, est_path: Path, delta: float, unit: str, align: str) -> dict:
     """``evo_rpe tum REF EST --delta D --delta_unit f|m [-a | -as]`` statistics."""

@@ -34,9 +34,9 @@ def test_core_imports_nothing_else_of_the_project():
 
 def test_import_contracts_hold():
     """The contracts of pyproject.toml's [tool.importlinter]: no cycle between modules or
-    packages, and none of the directions DESIGN.md forbids (core imports nothing above it;
-    data knows no harness; the estimator families never import each other; reports read the
-    store)."""
+    packages, and none of the directions docs/architecture.md forbids (core imports nothing
+    above it; data knows no harness; the estimator families never import each other; reports
+    read the store)."""
     lint = Path(sys.executable).with_name("lint-imports")
     if not lint.exists():
         pytest.fail("lint-imports is not installed (the dev extra has import-linter)")

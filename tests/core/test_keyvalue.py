@@ -19,6 +19,7 @@ def test_split_key_value():
 @pytest.mark.parametrize(("value", "default", "expected"), [
     (True, False, True),
     (3, 1.0, 3.0),
+    (float("inf"), 1.0, float("inf")),
     (4.0, 1, 4),
     ((1, 2), [0], [1, 2]),
     ({"k": 1}, {}, {"k": 1}),

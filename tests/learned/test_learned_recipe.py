@@ -145,6 +145,13 @@ def test_a_two_stage_recipe_runs_and_resumes_after_its_first_stage(tmp_path, mon
     assert trained == ["two"] and [o.skipped for o in again] == [True, False]
     assert _same(again[-1].carried, kept)  # the same run from the same start
 
+    # a stale checkpoint of an unfinished run is not carried on: the rerun writes its own
+    (out / "two" / STAGE_RECORD).unlink()
+    stale = out / "two" / "vinet-step999.pt"
+    stale.write_bytes(b"left over")
+    run_recipe(rec, out)
+    assert not stale.exists()
+
     # finished: nothing runs
     trained.clear()
     assert [o.skipped for o in run_recipe(rec, out)] == [True, True] and trained == []
@@ -181,6 +188,9 @@ def test_a_folder_made_by_other_settings_is_refused(tmp_path, tiny_recipe):
     (("name = \"two\"", "name = \"one\""), "a second stage of that name"),
     (("kind = \"vinet\"\npreset", "kind = \"flow\"\npreset"), "flow stage does not take"),
     (("preset = \"tiny\"", "preset = \"huge\""), "unknown model preset"),
+    (("carry = \"best\"", "carry = \"step8\""), "lies past the stage's 4 steps"),
+    (("carry = \"best\"", "carry = \"best\"\nfile_name = \"../elsewhere\""),
+     "must be a plain file stem"),
 ])
 def test_recipe_errors_name_the_stage_and_the_problem(tmp_path, tiny_recipe, edit, message):
     old, new = edit
@@ -195,6 +205,8 @@ def test_recipe_file_errors(tmp_path, tiny_recipe):
         read_recipe(_write(tmp_path / "x.toml", "[[stage]\n"))
     with pytest.raises(ConfigError, match=r"one or more \[\[stage\]\]"):
         read_recipe(_write(tmp_path / "y.toml", "description = 'none'\n"))
+    with pytest.raises(ConfigError, match=r"stage 1: expected a \[\[stage\]\] table"):
+        read_recipe(_write(tmp_path / "w.toml", "stage = [1, 2]\n"))
     with pytest.raises(ConfigError, match="shipped: flow-small, vinet, vinet-aug, vnet"):
         read_recipe(tmp_path / "missing.toml")
     with pytest.raises(ConfigError, match="start file not found"):

@@ -9,7 +9,7 @@ it like any other estimator (``--estimators external --param external.dir=DIR``)
 Where a job's file is looked for, in order (``SEQ`` is the sequence id, e.g.
 ``synthetic/euroc-like/test-0``, or its last component ``test-0``; ``PERT`` the canonical
 perturbation, ``none`` when unperturbed; every part made path-safe by
-:func:`~vio_bench.datasets.export.path_safe`, so ``/`` and ``:`` become ``_``; ``EXT`` each
+:func:`~vio_bench.datasets.export_meta.path_safe`, so ``/`` and ``:`` become ``_``; ``EXT`` each
 of ``tum``, ``txt``, ``csv``)::
 
     DIR/SEQ/PERT/seed-N.EXT      one result per job (what the export sidecar names)
@@ -53,7 +53,7 @@ from vio_bench.core import se3
 from vio_bench.core.errors import ConfigError, DataFormatError, EstimatorFailure
 from vio_bench.core.trajectory import Trajectory
 from vio_bench.core.types import Estimate, Sequence
-from vio_bench.datasets.export import NO_PERTURBATION, path_safe, perturbation_of
+from vio_bench.datasets.export_meta import NO_PERTURBATION, path_safe, perturbation_of
 from vio_bench.estimator.params import merge_params
 
 log = logging.getLogger(__name__)

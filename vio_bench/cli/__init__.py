@@ -189,9 +189,9 @@ def run(
                 divergence_floor_m=diverge_floor, frame_cache=frame_cache, progress=printer,
             )
         except KeyboardInterrupt:
-            printer.close()
+            printer.close()  # the bar first, then the message
             typer.echo("interrupted; run the same command again to resume", err=True)
-            raise typer.Exit(130) from None
+            raise typer.Exit(EXIT_INTERRUPTED) from None
         finally:
             printer.close()
     typer.echo(
@@ -294,7 +294,7 @@ def eval_files(
     = AlignChoice.POSYAW,
     delta: Annotated[float | None, typer.Option(
         help="Also the RPE over consecutive pairs DELTA apart (evo_rpe --delta).",
-        show_default="no delta RPE", min=0.0)] = None,
+        show_default="no delta RPE")] = None,
     delta_unit: Annotated[DeltaUnitChoice | None, typer.Option(
         help="Unit of --delta: frames or m of the estimate's path (evo_rpe --delta_unit f|m).",
         show_default="frames")] = None,
@@ -306,6 +306,8 @@ def eval_files(
     ref_path, est_path = _eval_paths(ref_arg, est_arg, ref, est)
     if delta_unit is not None and delta is None:
         raise typer.BadParameter("--delta-unit needs --delta", param_hint="'--delta-unit'")
+    if delta is not None and not delta > 0:
+        raise typer.BadParameter(f"{delta:g}: expected a step > 0", param_hint="'--delta'")
     with _bad_input():
         from vio_bench.runner.trajio import evaluate_files
 
@@ -355,6 +357,7 @@ def _eval_paths(ref_arg: Path | None, est_arg: Path | None, ref: Path | None,
 
 @app.command()
 def train(
+    ctx: typer.Context,
     kind: Annotated[TrainKind | None, typer.Argument(
         help="vinet, vnet, or flow (encoder pretraining on the simulator's exact optical "
         "flow). Not with --recipe.", show_default=False)] = None,
@@ -415,10 +418,9 @@ def train(
         from vio_bench.core.errors import ConfigError
 
         if recipe is not None:
-            given = {"KIND": kind, "--name": name, "--epochs": epochs, "--minutes": minutes,
-                     "--steps": steps, "--init-encoder": init_encoder,
-                     "--init-weights": init_weights, "--option": option, "--model": model}
-            extra = [flag for flag, value in given.items() if value is not None]
+            extra = [("KIND" if key == "kind" else "--" + key.replace("_", "-"))
+                     for key in ctx.params if key not in ("out", "recipe")
+                     and getattr(ctx.get_parameter_source(key), "name", "") != "DEFAULT"]
             if extra:
                 raise ConfigError(f"--recipe sets every stage itself; drop "
                                   f"{', '.join(extra)}")

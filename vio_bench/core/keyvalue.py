@@ -14,7 +14,8 @@ A value takes the type of the key's default:
 | ``None`` | JSON (``null``, numbers, lists, ...), otherwise the text |
 
 Values that are not text (from Python or a recipe file) must already have the default's type;
-an ``int`` is accepted for a ``float`` default, a ``bool`` never for a number.
+an ``int`` is accepted for a ``float`` default, a ``bool`` never for a number, a tuple for a
+list; a typed float may be infinite (a bound that is off), never NaN.
 """
 
 from __future__ import annotations
@@ -136,7 +137,7 @@ def _check_typed(value: Any, default: Any, key: str) -> Any:
         elif isinstance(value, float) and value.is_integer():
             ok = int(value)
     elif isinstance(default, float):
-        if isinstance(value, int | float) and math.isfinite(value):
+        if isinstance(value, int | float) and not math.isnan(value):
             ok = float(value)
     elif isinstance(default, list | tuple):
         ok = list(value) if isinstance(value, list | tuple) else None

@@ -138,6 +138,8 @@ def read_recipe(given: str | Path) -> Recipe:
     stages: list[Stage] = []
     for i, table in enumerate(tables, 1):
         where = f"recipe {path.name}, stage {i}"
+        if not isinstance(table, dict):
+            raise ConfigError(f"{where}: expected a [[stage]] table, got {table!r}")
         if not isinstance(table.get("name"), str) or not table["name"]:
             raise ConfigError(f"{where}: give the stage a name (its folder)")
         where = f"{where} ('{table['name']}')"
@@ -180,6 +182,7 @@ def run_recipe(recipe: Recipe, out: Path | str,
             outcome = StageOutcome(stage.name, True, carried, "finished in an earlier run")
         else:
             (folder / STAGE_RECORD).unlink(missing_ok=True)
+            _remove_outputs(folder, stage)  # a stale checkpoint must not pass for this run's
             log.info("stage %s: training into %s", stage.name, folder)
             card = {"recipe": {"file": recipe.path.name, "stage": stage.name}}
             result = train_stage(stage, folder, extra_card=card,
@@ -194,6 +197,18 @@ def run_recipe(recipe: Recipe, out: Path | str,
             on_stage(outcome)
         previous = carried
     return outcomes
+
+
+def _remove_outputs(folder: Path, stage: Stage) -> None:
+    """Delete what an earlier, unfinished or outdated run of ``stage`` left in ``folder``:
+    its checkpoints and cards (``STEM.pt``, ``STEM-last.pt``, ``STEM-stepN.pt`` and their
+    ``.json``), so that only files this run writes can be carried on."""
+    if not folder.is_dir():
+        return
+    for pattern in (f"{stage.stem}.pt", f"{stage.stem}.json", f"{stage.stem}-*.pt",
+                    f"{stage.stem}-*.json"):
+        for path in folder.glob(pattern):
+            path.unlink(missing_ok=True)
 
 
 def _start_file(value: str | None, previous: Path | None, recipe: Path) -> Path | None:

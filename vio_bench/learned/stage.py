@@ -207,6 +207,10 @@ def check_stage(stage: Stage, where: str) -> None:
 
     if "/" in stage.name or "\\" in stage.name or stage.name in (".", ".."):
         raise ConfigError(f"{where}: name '{stage.name}' must be a plain folder name")
+    if stage.file_name is not None and (
+            "/" in stage.file_name or "\\" in stage.file_name
+            or stage.file_name in ("", ".", "..")):
+        raise ConfigError(f"{where}: file_name '{stage.file_name}' must be a plain file stem")
     if stage.init_encoder and stage.init_weights:
         raise ConfigError(f"{where}: give init_encoder or init_weights, not both")
     match = _STEP_CARRY.fullmatch(stage.carry)
@@ -228,6 +232,9 @@ def check_stage(stage: Stage, where: str) -> None:
     if match and not opts.keep_checkpoints:
         raise ConfigError(f"{where}: carry '{stage.carry}' needs the option "
                           f"keep_checkpoints = true")
+    if match and stage.steps is not None and int(match.group(1)) > stage.steps:
+        raise ConfigError(f"{where}: carry '{stage.carry}' lies past the stage's "
+                          f"{stage.steps} steps")
 
 
 def training_options(stage: Stage):

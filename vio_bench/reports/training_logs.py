@@ -46,13 +46,13 @@ def read_training_log(path: str | Path, label: str | None = None) -> TrainingLog
     - x: ``epoch`` (used when its values do not repeat), else ``step``, ``iteration``,
       ``iter`` or ``global_step``; without any, the row number;
     - training loss: ``train_loss``, ``loss`` or ``training_loss``; else every column starting
-      with ``train`` (``vio_bench.learned.train`` writes ``train_f2f`` and ``train_pose``,
+      with ``train`` (``vio_bench.learned.train_loop`` writes ``train_f2f`` and ``train_pose``,
       the two terms of the loss);
     - validation: the columns starting with ``val`` that hold ``ate`` (``val_ate``,
       ``val_ate_m``: what the learned model's log has), else every ``val…`` column
       (``val_loss``).
 
-    This reads the ``NAME-curves.csv`` of ``vio_bench.learned.train`` (``epoch, step, …,
+    This reads the ``NAME-curves.csv`` of ``vio_bench.learned.train_loop`` (``epoch, step, …,
     train_f2f, train_pose, val_ate_m, val_rot_deg``; its epoch-0 row holds validation only).
 
     Empty or non-numeric cells read as NaN; ``#`` lines are comments.
