@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Mapping
 from typing import Any
 
 from vio_bench.core.errors import ConfigError
@@ -56,6 +57,36 @@ def coerce_value(value: Any, default: Any, key: str = "value") -> Any:
     if isinstance(value, str):
         return _from_text(value, default, key)
     return _check_typed(value, default, key)
+
+
+def coerce_values(values: Mapping[str, Any], defaults: Mapping[str, Any], where: str,
+                  what: str = "parameter") -> dict[str, Any]:
+    """Each of ``values`` converted to the type of its key's default (:func:`coerce_value`).
+
+    Args:
+        values: key -> text or typed value.
+        defaults: every known key and its default.
+        where: who owns the keys or where the values came from, for messages (an estimator's
+            name, ``"--option"``).
+        what: the kind of key, for messages (``"training option"``).
+
+    Returns:
+        The converted values, only the keys given.
+
+    Raises:
+        ConfigError: an unknown key (the message lists the known ones) or a value that does
+            not convert, each prefixed with ``where``.
+    """
+    out: dict[str, Any] = {}
+    for key, value in values.items():
+        if key not in defaults:
+            raise ConfigError(f"{where}: unknown {what} '{key}' "
+                              f"(known: {', '.join(sorted(defaults))})")
+        try:
+            out[key] = coerce_value(value, defaults[key], key)
+        except ConfigError as exc:
+            raise ConfigError(f"{where}: {exc}") from None
+    return out
 
 
 def _from_text(text: str, default: Any, key: str) -> Any:

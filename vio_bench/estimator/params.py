@@ -6,8 +6,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from vio_bench.core.errors import ConfigError
-from vio_bench.core.keyvalue import coerce_value
+from vio_bench.core.keyvalue import coerce_values
 
 
 def merge_params(
@@ -26,14 +25,4 @@ def merge_params(
     Raises:
         ConfigError: an unknown key, or a value that does not convert.
     """
-    merged = dict(defaults)
-    for key, value in (params or {}).items():
-        if key not in defaults:
-            raise ConfigError(
-                f"{owner}: unknown parameter '{key}'; known: {', '.join(sorted(defaults))}"
-            )
-        try:
-            merged[key] = coerce_value(value, defaults[key], key)
-        except ConfigError as exc:
-            raise ConfigError(f"{owner}: {exc}") from None
-    return merged
+    return {**defaults, **coerce_values(params or {}, defaults, owner)}

@@ -58,7 +58,9 @@ def file_sha256(path: Path) -> str:
     return h.hexdigest()
 
 
-def _atomic_write(path: Path, write) -> None:
+def atomic_write(path: Path, write) -> None:
+    """Write ``path`` through ``write(f)`` (a binary file) under a temporary name beside it,
+    then rename it into place: readers see the old file or the whole new one."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
@@ -88,7 +90,7 @@ def save_checkpoint(model, path: Path | str, card: dict[str, Any]) -> Path:
 
     path = Path(path)
     state = {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
-    _atomic_write(path, lambda f: torch.save(state, f))
+    atomic_write(path, lambda f: torch.save(state, f))
     commit, dirty = git_revision()
     full = {
         "format": CARD_FORMAT,
@@ -102,7 +104,7 @@ def save_checkpoint(model, path: Path | str, card: dict[str, Any]) -> Path:
         "weights_sha256": file_sha256(path),
     }
     text = json.dumps(full, indent=2, sort_keys=True, default=_json_default)
-    _atomic_write(card_path(path), lambda f: f.write(text.encode()))
+    atomic_write(card_path(path), lambda f: f.write(text.encode()))
     return path
 
 

@@ -2,7 +2,7 @@
 
 ``vio-bench train --option``/``--model`` and a recipe stage's ``options``/``model`` tables
 give values as text or typed; each one converts to the type of its key's default
-(:func:`vio_bench.core.keyvalue.coerce_value`), as ``vio-bench run --param`` does. So
+(:func:`vio_bench.core.keyvalue.coerce_values`), as ``vio-bench run --param`` does. So
 ``keep_checkpoints=yes``, ``batch_size=1e3`` and ``head_scale=0.2,0.2`` read the same here as
 there. A key whose default is ``None`` follows the grammar's rule for it (JSON, else text).
 """
@@ -14,36 +14,7 @@ from dataclasses import MISSING, fields
 from typing import Any
 
 from vio_bench.core.errors import ConfigError
-from vio_bench.core.keyvalue import coerce_value
-
-
-def convert_values(values: Mapping[str, Any], defaults: Mapping[str, Any], what: str,
-                   where: str) -> dict[str, Any]:
-    """``values`` converted to the types of their keys' ``defaults``.
-
-    Args:
-        values: key -> text or typed value.
-        defaults: every known key and its default.
-        what: the kind of key, for messages (``"training option"``).
-        where: where the values came from, for messages (``"--option"``).
-
-    Returns:
-        the converted values (only the keys given).
-
-    Raises:
-        ConfigError: an unknown key (the message lists the known ones) or a value that
-            does not convert.
-    """
-    out: dict[str, Any] = {}
-    for key, value in values.items():
-        if key not in defaults:
-            raise ConfigError(f"{where}: unknown {what} '{key}' "
-                              f"(known: {', '.join(sorted(defaults))})")
-        try:
-            out[key] = coerce_value(value, defaults[key], key)
-        except ConfigError as exc:
-            raise ConfigError(f"{where}: {exc}") from None
-    return out
+from vio_bench.core.keyvalue import coerce_values
 
 
 def train_option_values(values: Mapping[str, Any], where: str = "training options",
@@ -63,7 +34,7 @@ def train_option_values(values: Mapping[str, Any], where: str = "training option
         if key in elsewhere:
             raise ConfigError(f"{where}: '{key}' is not set here; use {elsewhere[key]}")
     defaults = {k: v for k, v in option_defaults().items() if k not in elsewhere}
-    return convert_values(values, defaults, "training option", where)
+    return coerce_values(values, defaults, where, "training option")
 
 
 def model_defaults() -> dict[str, Any]:
@@ -80,7 +51,7 @@ def model_option_values(values: Mapping[str, Any], where: str = "model options"
     it is the trained model's kind)."""
     defaults = model_defaults()
     del defaults["kind"]
-    return convert_values(values, defaults, "model option", where)
+    return coerce_values(values, defaults, where, "model option")
 
 
 def flow_option_values(values: Mapping[str, Any], where: str = "flow options"
@@ -89,4 +60,4 @@ def flow_option_values(values: Mapping[str, Any], where: str = "flow options"
     :func:`~vio_bench.learned.flow_pretrain.flow_pretrain_main`."""
     from vio_bench.learned.flow_pretrain import flow_option_defaults
 
-    return convert_values(values, flow_option_defaults(), "flow option", where)
+    return coerce_values(values, flow_option_defaults(), where, "flow option")

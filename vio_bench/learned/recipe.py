@@ -40,8 +40,6 @@ from __future__ import annotations
 
 import json
 import logging
-import os
-import tempfile
 import tomllib
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -49,6 +47,7 @@ from pathlib import Path
 from typing import Any
 
 from vio_bench.core.errors import ConfigError
+from vio_bench.learned.checkpoint import atomic_write, card_path, file_sha256
 from vio_bench.learned.stage import PREVIOUS, Stage, make_stage, train_stage
 
 log = logging.getLogger(__name__)
@@ -176,7 +175,7 @@ def run_recipe(recipe: Recipe, out: Path | str,
         starts = {key: _start_file(getattr(stage, key), previous, recipe.path)
                   for key in ("init_encoder", "init_weights")}
         start = starts["init_encoder"] or starts["init_weights"]
-        start_sha = _sha256(start) if start else None
+        start_sha = file_sha256(start) if start else None
         carried = stage.carried_file(folder)
         if _finished(folder, stage, start_sha, carried):
             outcome = StageOutcome(stage.name, True, carried, "finished in an earlier run")
@@ -222,12 +221,6 @@ def _start_file(value: str | None, previous: Path | None, recipe: Path) -> Path 
     return path
 
 
-def _sha256(path: Path) -> str:
-    from vio_bench.learned.checkpoint import file_sha256
-
-    return file_sha256(path)
-
-
 def _as_json(stage: Stage) -> dict[str, Any]:
     return json.loads(json.dumps(stage.to_dict()))
 
@@ -238,8 +231,6 @@ def _finished(folder: Path, stage: Stage, start_sha: str | None, carried: Path) 
     Raises:
         ConfigError: the folder's record is of a stage with other settings.
     """
-    from vio_bench.learned.checkpoint import card_path
-
     path = folder / STAGE_RECORD
     if not path.is_file():
         return False
@@ -258,7 +249,7 @@ def _finished(folder: Path, stage: Stage, start_sha: str | None, carried: Path) 
         return False
     if not (carried.is_file() and card_path(carried).is_file()):
         return False
-    sha = _sha256(carried)
+    sha = file_sha256(carried)
     try:
         card = json.loads(card_path(carried).read_text(encoding="utf-8"))
     except (OSError, json.JSONDecodeError):
@@ -268,11 +259,9 @@ def _finished(folder: Path, stage: Stage, start_sha: str | None, carried: Path) 
 
 def _write_record(folder: Path, stage: Stage, start_sha: str | None, carried: Path) -> None:
     record = {"format": RECORD_FORMAT, "stage": _as_json(stage), "start_sha256": start_sha,
-              "carried": carried.name, "carried_sha256": _sha256(carried)}
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{STAGE_RECORD}.", suffix=".tmp")
-    with os.fdopen(fd, "w", encoding="utf-8") as f:
-        json.dump(record, f, indent=2, sort_keys=True)
-    os.replace(tmp, folder / STAGE_RECORD)
+              "carried": carried.name, "carried_sha256": file_sha256(carried)}
+    text = json.dumps(record, indent=2, sort_keys=True)
+    atomic_write(folder / STAGE_RECORD, lambda f: f.write(text.encode("utf-8")))
 
 
 def _summary(result) -> str:

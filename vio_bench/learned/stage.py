@@ -179,21 +179,17 @@ def make_stage(values: Mapping[str, Any], where: str, options_where: str | None 
 
 
 def _optional(value: Any, key: str, where: str) -> Any:
-    """A field whose default is ``None``: text by the grammar's rule, then its own type."""
+    """A field whose default is ``None``: text by the grammar's rule, then its own type
+    (:func:`~vio_bench.learned.train_options.optional_value`)."""
+    from vio_bench.learned.train_options import optional_value
+
     if isinstance(value, str) and key in ("epochs", "minutes", "steps"):
         value = coerce_value(value, None, key)
-    if key in ("epochs", "steps"):
-        if isinstance(value, float) and value.is_integer():
-            value = int(value)
-        if not isinstance(value, int) or isinstance(value, bool):
-            raise ConfigError(f"{where}: {key}: expected an integer, got {value!r}")
-    elif key == "minutes":
-        if not isinstance(value, int | float) or isinstance(value, bool):
-            raise ConfigError(f"{where}: minutes: expected a number, got {value!r}")
-        value = float(value)
-    elif not isinstance(value, str):
-        raise ConfigError(f"{where}: {key}: expected text, got {value!r}")
-    return value
+    try:
+        value = optional_value(key, value, "text" if key == "file_name" else None)
+    except ConfigError as exc:
+        raise ConfigError(f"{where}: {exc}") from None
+    return float(value) if key == "minutes" else value
 
 
 def check_stage(stage: Stage, where: str) -> None:

@@ -128,26 +128,51 @@ class TrainOptions:
                               "checkpoint already holds an encoder)")
 
     def _check_optional_types(self) -> None:
-        """Fields whose default is ``None`` take any JSON value from text (the ``KEY=VALUE``
-        grammar's rule), so their types are checked here; an integral float counts as an
-        integer (``1e3``), a path as text."""
-        for key in ("epochs", "steps", "val_every_steps"):
-            value = getattr(self, key)
-            if isinstance(value, float) and value.is_integer():
-                object.__setattr__(self, key, int(value))
-            elif value is not None and (not isinstance(value, int) or isinstance(value, bool)):
-                raise ConfigError(f"{key}: expected an integer, got {value!r}")
-        for key in ("minutes", "ema_decay"):
-            value = getattr(self, key)
-            if value is not None and (not isinstance(value, int | float)
-                                      or isinstance(value, bool) or not math.isfinite(value)):
-                raise ConfigError(f"{key}: expected a number, got {value!r}")
-        for key in ("init_encoder", "init_weights"):
-            value = getattr(self, key)
-            if isinstance(value, os.PathLike):
-                object.__setattr__(self, key, os.fspath(value))
-            elif value is not None and not isinstance(value, str):
-                raise ConfigError(f"{key}: expected a file path, got {value!r}")
+        for key in OPTIONAL_TYPES:
+            object.__setattr__(self, key, optional_value(key, getattr(self, key)))
+
+
+#: The fields whose default is ``None``, and what each takes when set. Text for them follows
+#: the ``KEY=VALUE`` grammar's rule for a ``None`` default (any JSON value), so their types
+#: are checked by :func:`optional_value`.
+OPTIONAL_TYPES: dict[str, str] = {
+    "epochs": "integer", "steps": "integer", "val_every_steps": "integer",
+    "minutes": "number", "ema_decay": "number",
+    "init_encoder": "file path", "init_weights": "file path",
+}
+
+
+def optional_value(key: str, value: Any, kind: str | None = None) -> Any:
+    """``value`` of a ``None``-default field, checked: an integral float counts as an integer
+    (``1e3``), a path-like object as its text.
+
+    Args:
+        key: the field.
+        value: its value (``None``: not set).
+        kind: ``"integer"``, ``"number"``, ``"file path"`` or ``"text"`` (default: the
+            field's entry in :data:`OPTIONAL_TYPES`).
+
+    Raises:
+        ConfigError: ``"KEY: expected an integer|a number|..., got VALUE"``.
+    """
+    kind = kind or OPTIONAL_TYPES[key]
+    if value is None:
+        return None
+    if kind == "integer":
+        if isinstance(value, float) and value.is_integer():
+            return int(value)
+        ok = isinstance(value, int) and not isinstance(value, bool)
+    elif kind == "number":
+        ok = (isinstance(value, int | float) and not isinstance(value, bool)
+              and math.isfinite(value))
+    else:
+        if kind == "file path" and isinstance(value, os.PathLike):
+            return os.fspath(value)
+        ok = isinstance(value, str)
+    if not ok:
+        article = "an" if kind == "integer" else "a"
+        raise ConfigError(f"{key}: expected {article} {kind}, got {value!r}")
+    return value
 
 
 #: Fields that ``vio-bench train`` sets with a flag of its own (and a recipe stage with a
