@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import logging
-import math
 from collections.abc import Mapping
 from typing import Any
 
@@ -90,22 +89,8 @@ def param_descriptions(est: Any, params: Mapping[str, Any]) -> dict[str, str]:
 
 
 def json_text(obj: Any) -> str:
-    """``obj`` as strict JSON text: non-finite numbers become ``null``, at any depth."""
-    return json.dumps(json_safe(obj), indent=2, allow_nan=False)
+    """``obj`` as strict JSON text: numpy values as Python ones, non-finite numbers as
+    ``null`` at any depth (:func:`vio_bench.core.jsonutil.jsonable`)."""
+    from vio_bench.core.jsonutil import jsonable
 
-
-def json_safe(v: Any) -> Any:
-    """``v`` with numpy values as Python ones, NaN/inf as ``None`` and other objects as text."""
-    if v is None or isinstance(v, bool | int | str):
-        return v
-    if isinstance(v, float):
-        return v if math.isfinite(v) else None
-    if isinstance(v, Mapping):
-        return {str(k): json_safe(x) for k, x in v.items()}
-    if isinstance(v, list | tuple):
-        return [json_safe(x) for x in v]
-    if hasattr(v, "tolist"):  # numpy scalars and arrays
-        return json_safe(v.tolist())
-    if hasattr(v, "__float__"):
-        return json_safe(float(v))
-    return str(v)
+    return json.dumps(jsonable(obj), indent=2, allow_nan=False)

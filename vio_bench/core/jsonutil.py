@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Mapping
 from typing import Any
 
@@ -11,7 +12,8 @@ import numpy as np
 
 def jsonable(obj: Any) -> Any:
     """A JSON-ready copy of ``obj``: arrays to lists, numpy scalars to Python numbers,
-    non-finite floats to ``None``, anything else unknown to its ``repr``."""
+    non-finite floats to ``None``, paths to their text, anything else unknown to its
+    ``repr``."""
     if isinstance(obj, np.ndarray):
         return jsonable(obj.tolist())
     if isinstance(obj, np.generic):
@@ -24,4 +26,6 @@ def jsonable(obj: Any) -> Any:
         return obj
     if isinstance(obj, float):
         return obj if math.isfinite(obj) else None
+    if isinstance(obj, os.PathLike):
+        return os.fspath(obj)
     return repr(obj)
