@@ -5,7 +5,8 @@ from __future__ import annotations
 import pytest
 
 from vio_bench.core.errors import ConfigError
-from vio_bench.runner.params import coerce_value, effective_params, resolve_params, split_param
+from vio_bench.core.keyvalue import coerce_value
+from vio_bench.runner.params import effective_params, resolve_params, split_param
 
 
 @pytest.mark.parametrize(

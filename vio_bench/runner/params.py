@@ -12,7 +12,7 @@ from typing import Any
 from vio_bench.core.errors import ConfigError
 from vio_bench.core.keyvalue import coerce_value, split_key_value
 
-__all__ = ["SEED_PARAM", "coerce_value", "effective_params", "resolve_params", "split_param"]
+__all__ = ["SEED_PARAM", "effective_params", "resolve_params", "split_param"]
 
 #: A parameter the runner sets itself from the job's seed.
 SEED_PARAM = "seed"
