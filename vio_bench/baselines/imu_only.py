@@ -21,7 +21,7 @@ from vio_bench.core.events import FrameEvent, ImuEvent, event_stream
 from vio_bench.core.types import Estimate, Sequence
 from vio_bench.estimator.initial import DEFAULT_INIT, check_init_mode, initialise
 from vio_bench.estimator.output import PoseCollector, check_divergence
-from vio_bench.estimator.param_docs import INIT_DOC, describe
+from vio_bench.estimator.param_docs import INIT_DOC, MAX_POSITION_DOC
 from vio_bench.estimator.params import merge_params
 
 log = logging.getLogger(__name__)
@@ -50,8 +50,7 @@ class ImuOnly:
         """``key -> meaning [unit]`` for every key of :meth:`default_params`."""
         return {
             "init": INIT_DOC,
-            "max_position_m": describe("the run fails as diverged when the position gets "
-                                       "farther than this from the initial position", "m"),
+            "max_position_m": MAX_POSITION_DOC,
         }
 
     def check_params(self, params: Mapping[str, Any]) -> dict[str, Any]:

@@ -19,6 +19,11 @@ INIT_DOC = ("initial-state policy: 'groundtruth' (pose, velocity and biases at t
             "or 'groundtruth-pose-only' (pose; velocity and biases zero)")
 
 
+#: The meaning of a ``max_position_m`` parameter (:func:`vio_bench.estimator.check_divergence`).
+MAX_POSITION_DOC = ("the run fails as diverged when the position gets farther than this from "
+                    "the initial position [m]")
+
+
 def param(default: Any, doc: str, unit: str = "") -> Any:
     """A dataclass field with a default, its meaning and its unit.
 

@@ -32,7 +32,7 @@ from vio_bench.core.events import FrameEvent, ImuEvent, event_stream
 from vio_bench.core.types import Estimate, Sequence
 from vio_bench.estimator.initial import DEFAULT_INIT, check_init_mode, initialise
 from vio_bench.estimator.output import PoseCollector, check_divergence
-from vio_bench.estimator.param_docs import INIT_DOC, describe
+from vio_bench.estimator.param_docs import INIT_DOC, MAX_POSITION_DOC
 from vio_bench.estimator.params import merge_params
 from vio_bench.learned.data import bias_vector, check_imu_bias_mode
 
@@ -116,8 +116,7 @@ class LearnedEstimator:
             "init": INIT_DOC,
             "imu_bias": self._imu_bias_doc(),
             "threads": "torch CPU threads (jobs run in parallel processes)",
-            "max_position_m": describe("the run fails as diverged when the position gets "
-                                       "farther than this from the initial position", "m"),
+            "max_position_m": MAX_POSITION_DOC,
         }
 
     def _imu_bias_doc(self) -> str:
