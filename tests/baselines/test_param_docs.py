@@ -14,7 +14,7 @@ from vio_bench.core.errors import ConfigError
 from vio_bench.estimator.param_docs import describe, field_docs, param
 
 BASELINES = ["ekf-weiss", "ekf-weiss-calib", "external", "gtsam-vio", "gtsam-vio-calib",
-             "imu-only", "vo-mono", "zero-motion"]
+             "imu-only", "msckf", "msckf-calib", "vo-mono", "zero-motion"]
 
 # a key ending like this has a value with that unit, which its description must name
 UNIT_SUFFIXES = {"_m": "m", "_deg": "deg", "_s": "s", "_px": "px", "_mps": "m/s", "_ms": "ms"}

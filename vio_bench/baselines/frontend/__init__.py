@@ -27,7 +27,7 @@ from vio_bench.baselines.frontend.outliers import (
 from vio_bench.baselines.frontend.params import FrontendParams
 from vio_bench.baselines.frontend.tracker import FeatureTracker
 from vio_bench.baselines.frontend.types import TrackedFrame, TrackingStats
-from vio_bench.baselines.frontend.undistort import PointUndistorter
+from vio_bench.baselines.frontend.undistort import PointUndistorter, tracked_camera
 
 __all__ = [
     "FeatureTracker",
@@ -42,4 +42,5 @@ __all__ = [
     "gyro_inliers",
     "median_parallax_px",
     "rotate_normalised",
+    "tracked_camera",
 ]

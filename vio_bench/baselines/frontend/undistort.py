@@ -4,7 +4,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from vio_bench.core.types import PinholeCamera
+from vio_bench.core.types import PinholeCamera, Sequence
+
+
+def tracked_camera(seq: Sequence) -> PinholeCamera:
+    """The calibration's camera at the resolution of the sequence's images."""
+    cam = seq.calib.camera
+    if (cam.width, cam.height) != (seq.camera.width, seq.camera.height):
+        cam = cam.scaled(seq.camera.width, seq.camera.height)
+    return cam
 
 
 class PointUndistorter:

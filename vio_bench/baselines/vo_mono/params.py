@@ -11,9 +11,9 @@ from collections.abc import Mapping
 from dataclasses import asdict
 from typing import Any
 
-from vio_bench.baselines.frontend import FrontendParams
+from vio_bench.baselines.frontend import FrontendParams, tracked_camera
 from vio_bench.baselines.vo_mono.odometry import MonoVo, VoParams
-from vio_bench.core.types import PinholeCamera, Sequence
+from vio_bench.core.types import Sequence
 from vio_bench.estimator.param_docs import field_docs
 
 VO_PREFIX = "vo_"
@@ -50,14 +50,6 @@ def check_vo_params(params: Mapping[str, Any]) -> None:
     :func:`build_vo` would, without a sequence)."""
     VoParams().updated(dict(params), VO_PREFIX)
     FrontendParams.from_mapping(params, FRONTEND_PREFIX)
-
-
-def tracked_camera(seq: Sequence) -> PinholeCamera:
-    """The calibration's camera at the resolution of the sequence's images."""
-    cam = seq.calib.camera
-    if (cam.width, cam.height) != (seq.camera.width, seq.camera.height):
-        cam = cam.scaled(seq.camera.width, seq.camera.height)
-    return cam
 
 
 def build_vo(seq: Sequence, params: Mapping[str, Any]) -> MonoVo:
