@@ -49,10 +49,12 @@ def test_row_has_exactly_the_documented_keys_and_types():
             assert type(value) is int, key
         else:
             assert type(value) is float, key
-    # the path is shorter than the shortest KITTI segment (100 m): those two alone are NaN
+    # the path is shorter than the shortest KITTI segment (100 m): those two are NaN, and
+    # the NEES, since the estimate has no covariance
     assert 50.0 < row["path_length"] < 100.0 and row["kitti_n_segments"] == 0
     finite = {k for k, v in row.items() if math.isfinite(v)}
-    assert finite == set(METRIC_KEYS) - {"kitti_t_pct", "kitti_r_deg_per_100m"}
+    assert finite == set(METRIC_KEYS) - {"kitti_t_pct", "kitti_r_deg_per_100m", "nees_pos",
+                                         "nees_rot"}
 
 
 def test_association_drops_and_counts_poses_outside_the_ground_truth():

@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from vio_bench.core import se3, so3
+from vio_bench.core.covariance import pose_covariance_array
 from vio_bench.core.timeutil import check_increasing
 from vio_bench.core.trajectory import Trajectory
 
@@ -409,6 +410,9 @@ class Estimate:
         timing: named wall-time totals in seconds (e.g. ``{"frontend": .., "backend": ..}``).
         extras: estimator-specific outputs that go into the result row (e.g. estimated
             extrinsics); JSON-serialisable values.
+        pose_covariance: ``(N, 6, 6)`` covariance of each trajectory pose in the convention
+            of :mod:`vio_bench.core.covariance` (world-frame ``[dtheta_W, dp_W]``), or
+            ``None`` when the estimator has none. Stored symmetrised and read-only.
     """
 
     trajectory: Trajectory
@@ -416,3 +420,9 @@ class Estimate:
     reason: str = ""
     timing: Mapping[str, float] = field(default_factory=dict)
     extras: Mapping[str, Any] = field(default_factory=dict)
+    pose_covariance: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.pose_covariance is not None:
+            cov = pose_covariance_array(self.pose_covariance, len(self.trajectory))
+            object.__setattr__(self, "pose_covariance", cov)

@@ -34,6 +34,8 @@ path, unless it is the chosen one).
 | `n_matched` | count | estimate poses matched with the reference |
 | `n_dropped` | count | estimate poses without reference (outside its span, or in a gap) |
 | `duration_s` | s | time from the first to the last matched estimate pose |
+| `nees_pos` | 1 | position NEES, mean over the matched poses (4) |
+| `nees_rot` | 1 | orientation NEES, mean over the matched poses (4) |
 
 (1) For each window length (10, 20, 30, 40, 50 % of ``path_length`` by default, or
 ``rpe_lengths_m``) the mean error over all windows of that length; then the mean over lengths
@@ -43,6 +45,9 @@ segment fits in the path.
 (3) The distance between the last estimated and the last reference position after the SE(3)
 transform that maps the first estimated pose exactly onto the first reference pose (evo's
 ``--align_origin``).
+(4) Only with a pose covariance (``Estimate.pose_covariance`` or ``pose_covariance``), else
+NaN; against the reference at the matched stamps without any alignment
+(:mod:`vio_bench.metrics.nees`); 3 for a consistent estimator.
 
 RPE and KITTI errors are computed on the estimate aligned with the chosen alignment: rigid
 alignments (posyaw, se3) do not change them, sim3 removes the scale error first.
@@ -67,6 +72,7 @@ from vio_bench.metrics.association import DEFAULT_MAX_DIFF_NS, AssociationMethod
 from vio_bench.metrics.ate import AteResult, ate
 from vio_bench.metrics.common import MetricError, as_trajectory, check_finite
 from vio_bench.metrics.kitti import KITTI_LENGTHS_M, KITTI_STEP, kitti_segment_errors
+from vio_bench.metrics.nees import NEES_KEYS, nees
 from vio_bench.metrics.rpe import RPG_FRACTIONS, rpe_by_distance
 
 log = logging.getLogger(__name__)
@@ -98,6 +104,7 @@ METRIC_KEYS: tuple[str, ...] = (
     "n_matched",
     "n_dropped",
     "duration_s",
+    *NEES_KEYS,
 )
 """Every key of :func:`evaluate`'s row, in a stable order."""
 
@@ -117,6 +124,7 @@ def evaluate(
     rpe_fractions: Sequence[float] = RPG_FRACTIONS,
     kitti_lengths_m: Sequence[float] = KITTI_LENGTHS_M,
     kitti_step: int = KITTI_STEP,
+    pose_covariance: np.ndarray | None = None,
 ) -> dict[str, float | int]:
     """Every metric of an estimate against its reference, as one flat row.
 
@@ -132,6 +140,9 @@ def evaluate(
         rpe_fractions: RPE window lengths as fractions of ``path_length``.
         kitti_lengths_m: KITTI segment lengths, metres.
         kitti_step: a KITTI segment starts every ``kitti_step`` matched poses.
+        pose_covariance: ``(N, 6, 6)`` covariance of each estimate pose
+            (:mod:`vio_bench.core.covariance`) for ``nees_pos``/``nees_rot``; default: the
+            ``Estimate``'s own, if any.
 
     Returns:
         ``{key: value}`` with exactly the keys of :data:`METRIC_KEYS` (see the module table);
@@ -142,6 +153,11 @@ def evaluate(
             chosen alignment.
     """
     est_traj = as_trajectory(estimate, "estimate")
+    if pose_covariance is None and isinstance(estimate, Estimate):
+        pose_covariance = estimate.pose_covariance
+    if pose_covariance is not None and len(pose_covariance) != len(est_traj):
+        raise MetricError(f"pose covariance has {len(pose_covariance)} matrices for "
+                          f"{len(est_traj)} estimate poses")
     ref_traj = as_trajectory(reference, "reference")
     check_finite(est_traj, "estimate")
     check_finite(ref_traj, "reference")
@@ -194,6 +210,10 @@ def evaluate(
     row["n_matched"] = len(pair)
     row["n_dropped"] = pair.n_dropped
     row["duration_s"] = est.duration_ns / 1e9
+    row["nees_pos"] = row["nees_rot"] = _NAN
+    if pose_covariance is not None:
+        per_pose = nees(est, ref, np.asarray(pose_covariance)[pair.est_index])
+        row["nees_pos"], row["nees_rot"] = per_pose.mean_pos, per_pose.mean_rot
     return {k: (row[k] if isinstance(row[k], int) else float(row[k])) for k in METRIC_KEYS}
 
 
