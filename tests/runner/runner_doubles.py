@@ -171,6 +171,19 @@ class NoisyTruth:
         return Estimate(Trajectory(poses.t_ns, p, poses.q_xyzw), extras={"answer": 42})
 
 
+class Covariant(NoisyTruth):
+    """As :class:`NoisyTruth`, with the pose covariance its noise has (position sigma
+    ``noise_m``, rotation sigma 0.01 rad) on every pose. Not in :data:`ALL`."""
+
+    name = "covariant"
+
+    def run(self, seq: Sequence, params: dict[str, Any]) -> Estimate:
+        est = super().run(seq, params)
+        cov = np.diag([1e-4] * 3 + [params["noise_m"] ** 2] * 3)
+        return Estimate(est.trajectory, extras=est.extras,
+                        pose_covariance=np.tile(cov, (len(est.trajectory), 1, 1)))
+
+
 class Slow(NoisyTruth):
     """As :class:`NoisyTruth`, but sleeps first (for jobs that are in flight when killed)."""
 

@@ -9,6 +9,7 @@ import sqlite3
 import pytest
 import runner_doubles as doubles
 
+import vio_bench.metrics
 from vio_bench.runner import ResultsStore, run_sweep
 from vio_bench.runner.fingerprint import Fingerprint, current_fingerprints, stale_jobs
 from vio_bench.runner.grid import JobSpec
@@ -109,9 +110,10 @@ def test_current_fingerprints_default_to_the_version(tmp_path):
              JobSpec("tiny", "walk-0", "weighted", {"weights": str(weights)}),
              JobSpec("tiny", "walk-0", "no-such-estimator")]
     got = current_fingerprints(specs, _registry(), doubles.datasets())
-    assert [got[s.job_id] for s in specs] == [Fingerprint("0.1", None, "metrics.1"),
-                                              Fingerprint("0.1+7", None, "metrics.1"),
-                                              Fingerprint(None, None, "metrics.1")]
+    m = f"metrics.{vio_bench.metrics.METRICS_VERSION}"
+    assert [got[s.job_id] for s in specs] == [Fingerprint("0.1", None, m),
+                                              Fingerprint("0.1+7", None, m),
+                                              Fingerprint(None, None, m)]
 
 
 def test_a_version_1_store_gains_the_column_and_reads_its_versions(tmp_path):
@@ -148,21 +150,23 @@ def test_rows_made_by_other_metric_or_perturbation_code_are_run_again(tmp_path, 
                          estimator_registry=_registry(), dataset_registry=doubles.datasets(),
                          **kw)
 
+    m, p = vio_bench.metrics.METRICS_VERSION, vio_bench.perturb.PERTURBATION_VERSION
     assert sweep().n_done == 2 and sweep(perturb="rot=5deg").n_done == 2
     assert sorted(r["harness_fingerprint"] for r in ResultsStore(res).rows()) == [
-        "metrics.1", "metrics.1", "metrics.1+perturb.1", "metrics.1+perturb.1"]
-    monkeypatch.setattr(vio_bench.perturb, "PERTURBATION_VERSION", 2)
+        f"metrics.{m}", f"metrics.{m}", f"metrics.{m}+perturb.{p}", f"metrics.{m}+perturb.{p}"]
+    monkeypatch.setattr(vio_bench.perturb, "PERTURBATION_VERSION", p + 1)
     assert sweep().n_skipped == 2  # unperturbed rows do not depend on the perturbation code
     again = sweep(perturb="rot=5deg")
     assert (again.n_done, again.n_stale) == (2, 2)
-    monkeypatch.setattr(vio_bench.metrics, "METRICS_VERSION", 2)
+    monkeypatch.setattr(vio_bench.metrics, "METRICS_VERSION", m + 1)
     assert sweep(keep_stale=True).n_skipped == 2
     # the metric code alone changed: evaluated again from the trajectories, not run
     # (tests/runner/test_runner_reevaluate.py)
     again = sweep()
     assert (again.n_done, again.n_stale, again.n_reevaluated) == (0, 0, 2)
     assert sorted(r["harness_fingerprint"] for r in ResultsStore(res).rows()) == [
-        "metrics.1+perturb.2", "metrics.1+perturb.2", "metrics.2", "metrics.2"]
+        f"metrics.{m}+perturb.{p + 1}", f"metrics.{m}+perturb.{p + 1}", f"metrics.{m + 1}",
+        f"metrics.{m + 1}"]
     assert len(doubles.markers(marks)) == 6
 
 

@@ -7,7 +7,8 @@ and is run again: :mod:`vio_bench.runner.fingerprint`; one made by other metric 
 evaluated again from its stored trajectory: :mod:`vio_bench.runner.reevaluate`), and,
 unless asked, those that failed (a job whose input failed to load has no result and always
 runs again). It runs the rest on an executor and writes one row per job plus the estimated
-trajectory as a TUM file (``RESULTS/trajectories/<job_id>.tum``) and the job's output
+trajectory as a TUM file (``RESULTS/trajectories/<job_id>.tum``, with its pose covariances
+in ``<job_id>.cov.npz`` when the estimate has them) and the job's output
 (``RESULTS/logs/<job_id>.log``). Registries can be injected, so tests and other programs can
 run their own plugins without installing entry points.
 """
@@ -452,11 +453,14 @@ def _store_outcome(
 
 
 def _write_trajectory(folder: Path, job_id: str, res: Any) -> str | None:
-    """The estimate as ``trajectories/<job_id>.tum`` (relative path), if it is writable."""
+    """The estimate as ``trajectories/<job_id>.tum`` (relative path), if it is writable, and
+    its pose covariances, if any, as ``trajectories/<job_id>.cov.npz``
+    (:mod:`vio_bench.runner.posecov`)."""
     import numpy as np
 
     from vio_bench.core.trajectory import Trajectory
     from vio_bench.datasets.tum import write_tum
+    from vio_bench.runner.posecov import covariance_path, write_pose_covariance
 
     if not (np.isfinite(res.p).all() and np.isfinite(res.q_xyzw).all()):
         return None
@@ -467,4 +471,12 @@ def _write_trajectory(folder: Path, job_id: str, res: Any) -> str | None:
     except (OSError, ValueError) as exc:
         log.warning("could not write trajectory of job %s: %s", job_id, exc)
         return None
+    cov_path = folder / covariance_path(rel)
+    try:
+        if res.pose_covariance is not None:
+            write_pose_covariance(cov_path, res.t_ns, res.pose_covariance)
+        else:
+            cov_path.unlink(missing_ok=True)  # a rerun's estimate has none: no stale file
+    except OSError as exc:
+        log.warning("could not write the pose covariances of job %s: %s", job_id, exc)
     return rel

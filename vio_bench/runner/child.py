@@ -77,6 +77,8 @@ class ChildResult:
         metrics: ``metrics.evaluate`` row (may be empty on failure).
         t_ns, p, q_xyzw: the estimated trajectory ``T_W_I`` as ``(N,)``, ``(N, 3)``,
             ``(N, 4)`` arrays, or ``None`` when there is none.
+        pose_covariance: ``(N, 6, 6)`` covariances of those poses
+            (:mod:`vio_bench.core.covariance`), or ``None`` when the estimate has none.
         estimator_time_s: wall time of ``Estimator.run``, s.
         sequence_duration_s: duration of the (perturbed) sequence, s.
         estimator_version: the estimator's ``version``.
@@ -101,6 +103,7 @@ class ChildResult:
     t_ns: np.ndarray | None = None
     p: np.ndarray | None = None
     q_xyzw: np.ndarray | None = None
+    pose_covariance: np.ndarray | None = None
     estimator_time_s: float | None = None
     sequence_duration_s: float | None = None
     estimator_version: str | None = None
@@ -279,8 +282,10 @@ def run_payload(payload: JobPayload) -> ChildResult:
     if traj is None or not hasattr(traj, "t_ns"):
         return _failed(f"estimator returned {type(estimate).__name__}, not an Estimate",
                        **common)
+    cov = getattr(estimate, "pose_covariance", None)
     common.update(
         t_ns=np.asarray(traj.t_ns), p=np.asarray(traj.p), q_xyzw=np.asarray(traj.q_xyzw),
+        pose_covariance=None if cov is None else np.asarray(cov),
         extras=jsonable(dict(getattr(estimate, "extras", {}) or {})),
         timing={"harness": harness,
                 "estimator": jsonable(dict(getattr(estimate, "timing", {}) or {}))},
@@ -304,7 +309,8 @@ def run_payload(payload: JobPayload) -> ChildResult:
         from vio_bench import metrics
 
         t0 = time.perf_counter()
-        row = metrics.evaluate(traj, seq.groundtruth.trajectory, alignment="posyaw")
+        row = metrics.evaluate(traj, seq.groundtruth.trajectory, alignment="posyaw",
+                               pose_covariance=common["pose_covariance"])
         harness["evaluate_s"] = time.perf_counter() - t0
     except Exception as exc:
         return _failed(f"metrics: {_describe(exc)}", **common)

@@ -1,15 +1,16 @@
 """Re-evaluation: rows stale only because the metric code changed are evaluated again.
 
 A row's metrics come from its estimated trajectory, which the store keeps as a lossless TUM
-file (``trajectories/<job_id>.tum``), and the sequence's ground truth. When the only thing
-that differs between a stored row's fingerprints and the current ones is the metric code's
-version (:data:`vio_bench.metrics.METRICS_VERSION`), running the estimator again would give
+file (``trajectories/<job_id>.tum``, with the pose covariances of the NEES beside it in
+``<job_id>.cov.npz`` when the estimate has them), and the sequence's ground truth. When the
+only thing that differs between a stored row's fingerprints and the current ones is the metric
+code's version (:data:`vio_bench.metrics.METRICS_VERSION`), running the estimator again would give
 the same trajectory; the sweep instead evaluates the stored trajectory with the current
 metric code and replaces the row's metrics and the outcome they decide (``done``, or failed
 as diverged / non-finite), keeping everything the run recorded. A failed row whose reason
 does not come from the metrics keeps its outcome and gets the current fingerprint. A row that
-cannot be evaluated again (no trajectory file, a sequence that no longer loads) is run again
-as any stale row.
+cannot be evaluated again (no trajectory file, a covariance file that does not match it, a
+sequence that no longer loads) is run again as any stale row.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from typing import Any
 from vio_bench.runner.child import METRIC_FAILURE_PREFIXES, metric_failure
 from vio_bench.runner.fingerprint import Fingerprint
 from vio_bench.runner.grid import JobSpec
+from vio_bench.runner.posecov import covariance_path, read_pose_covariance
 from vio_bench.runner.store import DONE, FAILED, ResultsStore
 
 log = logging.getLogger(__name__)
@@ -112,7 +114,11 @@ def reevaluate(
             if spec.estimator not in checks:
                 est = est_reg.create(spec.estimator)
                 checks[spec.estimator] = bool(getattr(est, "divergence_check", True))
-            values = evaluate(read_tum(path), truths[key].trajectory, alignment="posyaw")
+            traj = read_tum(path)
+            cov_file = covariance_path(path)
+            cov = read_pose_covariance(cov_file, traj.t_ns) if cov_file.is_file() else None
+            values = evaluate(traj, truths[key].trajectory, alignment="posyaw",
+                              pose_covariance=cov)
         except Exception as exc:  # noqa: BLE001 - the job is run again instead
             log.info("cannot re-evaluate %s (%s): running it again", spec.label(), exc)
             rerun.add(spec.job_id)
