@@ -178,6 +178,34 @@ def test_pose_jacobian_matches_finite_differences(calib):
 
 
 @pytest.mark.parametrize("calib", [False, True])
+def test_reported_pose_covariance_jacobian_matches_finite_differences(calib):
+    from vio_bench.baselines.ekf_weiss.posecov import pose_jacobian as reported_jacobian
+
+    rng = np.random.default_rng(1)
+    L = StateLayout(calib=calib)
+    x = random_state(rng, calib)
+    if calib:  # an extrinsic away from the nominal one, so every term is exercised
+        x.R_I_C = x.R_I_C @ exp3(np.array([0.1, -0.2, 0.15]))
+        x.p_I_C = x.p_I_C + np.array([0.02, -0.03, 0.01])
+
+    def reported(y):  # T_W_I @ T_I_C @ inv(T_I_C_nominal), as the estimator reports it
+        return y.T_W_I() @ y.T_I_C() @ se3.inverse(T_I_C)
+
+    T0 = reported(x)
+    J = reported_jacobian(x, L, T_I_C)
+    eps = 1e-6
+    num = np.zeros((6, L.dim))
+    for j in range(L.dim):
+        d = np.zeros(L.dim)
+        d[j] = eps
+        T = reported(retract(x, L, d))
+        # world-frame error of the convention: R = Exp(dtheta_W) R0, p = p0 + dp_W
+        num[:3, j] = log3(T[:3, :3] @ T0[:3, :3].T) / eps
+        num[3:, j] = (T[:3, 3] - T0[:3, 3]) / eps
+    np.testing.assert_allclose(num, J, atol=1e-5)
+
+
+@pytest.mark.parametrize("calib", [False, True])
 def test_cross_velocity_jacobian_matches_finite_differences(calib):
     from vio_bench.baselines.ekf_weiss.nonholonomic import (
         cross_basis_in_camera,
@@ -520,6 +548,19 @@ def test_fusion_beats_dead_reckoning_on_a_short_flight(flight):
     assert ex["n_vo_sessions"] >= 1 and ex["n_updates"] > 200
     assert ex["initial_state"]["source"] == "groundtruth"
     assert est.timing["vo"] > 0 and est.timing["filter"] > 0
+
+
+def test_every_pose_has_a_covariance_and_the_nees_is_finite(flight):
+    from vio_bench.metrics import evaluate
+
+    seq, est = flight
+    cov = est.pose_covariance
+    assert cov.shape == (len(est.trajectory), 6, 6)
+    assert np.all(np.linalg.eigvalsh(cov) > 0)
+    row = evaluate(est, seq.groundtruth)
+    # measured on this flight: 0.18 (position) and 0.98 (orientation), both conservative
+    for key in ("nees_pos", "nees_rot"):
+        assert np.isfinite(row[key]) and 0.05 < row[key] < 50.0, (key, row[key])
 
 
 def test_motion_constraint_follows_the_platform(flight):

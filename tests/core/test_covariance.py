@@ -67,3 +67,25 @@ def test_estimate_checks_the_covariance_shape_and_symmetrises_it():
         Estimate(traj, pose_covariance=np.tile(np.eye(6), (3, 1, 1)))
     with pytest.raises(ValueError, match=r"must be \(N, 6, 6\)"):
         pose_covariance_array(np.zeros((2, 3, 3)))
+
+
+def test_gtsam_pose3_tangent_converts_with_world_from_body_pose():
+    """GTSAM's ``Pose3`` marginals are over its tangent ``[omega, v]`` at the estimate
+    (rotation first, both in the body frame): sampled through ``Pose3.retract`` their world
+    errors have the covariance ``world_from_body_pose`` gives."""
+    gtsam = pytest.importorskip("gtsam")
+    rng = np.random.default_rng(8)
+    R_est = so3.exp(np.array([1.2, -0.3, 0.5]))
+    p_est = np.array([0.5, -2.0, 1.0])
+    pose = gtsam.Pose3(gtsam.Rot3(R_est), p_est)
+    cov_B = np.diag([1e-4, 1e-4, 6.4e-3, 1e-4, 1e-4, 6.4e-3]) + 0.1 * random_spd(rng, 0.01)
+    xi = rng.multivariate_normal(np.zeros(6), cov_B, size=20_000)
+    R_true, p_true = np.empty((len(xi), 3, 3)), np.empty((len(xi), 3))
+    for i, x in enumerate(xi):
+        T = pose.retract(x)
+        R_true[i], p_true[i] = T.rotation().matrix(), T.translation()
+    sample = np.cov(world_errors(R_est, p_est, R_true, p_true).T)
+    want = world_from_body_pose(cov_B, R_est)
+    np.testing.assert_allclose(sample, want, atol=0.03 * np.abs(want).max())
+    assert np.abs(sample - world_from_body_rotation(cov_B, R_est)).max() > 0.2 * np.abs(
+        want).max()

@@ -27,6 +27,8 @@ update, so no pose uses later data. They are of the *nominal* body frame, the on
 ground truth describes: ``T_W_C @ inv(T_I_C_nominal)``, which for ``ekf-weiss`` is the
 filter's IMU pose and for ``ekf-weiss-calib`` is what its camera estimate implies through
 the nominal calibration (the physical IMU may sit elsewhere when the calibration is wrong).
+Each pose carries the filter's covariance of it, mapped to that body frame to first order
+(:mod:`~vio_bench.baselines.ekf_weiss.posecov`), so the row has the NEES.
 """
 
 from __future__ import annotations
@@ -49,6 +51,7 @@ from vio_bench.baselines.ekf_weiss.params import (
     param_docs,
     split_params,
 )
+from vio_bench.baselines.ekf_weiss.posecov import reported_pose_covariance
 from vio_bench.baselines.ekf_weiss.propagation import ImuNoiseDiag
 from vio_bench.baselines.ekf_weiss.state import NominalState, StateLayout
 from vio_bench.baselines.vo_mono.params import build_vo, check_vo_params
@@ -71,7 +74,7 @@ class EkfWeiss:
     """Loosely coupled VO + IMU error-state EKF with the visual scale as a state."""
 
     name = "ekf-weiss"
-    version = "1.5.0"
+    version = "1.6.0"
     calibrates = False
 
     def default_params(self) -> dict[str, Any]:
@@ -134,7 +137,7 @@ class EkfWeissCalib(EkfWeiss):
     """``ekf-weiss`` that also estimates the camera-IMU extrinsic and time offset online."""
 
     name = "ekf-weiss-calib"
-    version = "1.4.0"
+    version = "1.5.0"
     calibrates = True
 
 
@@ -284,7 +287,8 @@ class _Run:
             self.history.pop(ev.index - 4 * self.vo.params.init_max_frames, None)
             R_W_C_prev = T_W_C[:3, :3]
             T_W_B = T_W_C @ T_C_I_nom
-            out.add(ev.t_ns, T_W_B[:3, :3], T_W_B[:3, 3])
+            cov = reported_pose_covariance(ekf.x, ekf.kf.P, self.layout, self.T_I_C_nom)
+            out.add(ev.t_ns, T_W_B[:3, :3], T_W_B[:3, 3], cov=cov)
             self.timing["filter"] += time.perf_counter() - tic
         if ekf.n_updates == 0:
             log.warning("%s: no odometry pose was fused (%d frames without one, %d rejected): "
