@@ -52,7 +52,7 @@ def test_version_prints_the_installed_version():
 @pytest.mark.parametrize(
     ("args", "shown"),
     [
-        (["table"], ["calibration|sync|translation", "md|csv|csv-num|tex|html"]),
+        (["table"], ["calibration|sync|translation|consistency", "md|csv|csv-num|tex|html"]),
         (["estimators"], ["text|json"]),
         (["eval"], ["posyaw|se3|sim3|none", "frames|m", "text|json"]),
         (["data", "info"], ["text|json"]),

@@ -26,9 +26,11 @@ def _add(store, est, pert, seed, ate=None, status="done"):
 
 
 def test_the_declared_kinds_and_formats_are_the_constants():
-    assert tables.TABLE_KINDS == tables.KINDS == ("calibration", "sync", "translation")
+    assert tables.TABLE_KINDS == tables.KINDS == ("calibration", "sync", "translation",
+                                                  "consistency")
     assert tables.FORMATS == ("md", "csv", "tex", "html", "csv-num")
-    assert [k.name for k in kinds.DECLARED_KINDS] == list(tables.TABLE_KINDS)
+    assert [k.name for k in kinds.DECLARED_KINDS] == list(tables.ROBUSTNESS_KINDS)
+    assert tables.TABLE_KINDS == (*tables.ROBUSTNESS_KINDS, tables.CONSISTENCY)
     assert tables.PERTURBATION_NAMES["sync"] == "camera-IMU time offset"
     assert tables.STANDARD_COLUMNS["translation"] == ()
 

@@ -214,7 +214,9 @@ def run(
 def table(
     kind: Annotated[TableKind, typer.Argument(
         help="The metric against camera-IMU rotation error (calibration), time offset "
-        "(sync) or extrinsic translation error (translation).")],
+        "(sync) or extrinsic translation error (translation); or the mean NEES per "
+        "estimator and perturbation with its 95 % bounds (consistency; --metric does not "
+        "apply).")],
     results: Annotated[Path, typer.Option(help="Results folder or .sqlite file.")]
     = DEFAULT_RESULTS,
     format: Annotated[TableFormat, typer.Option("--format", "-f", help="Output format; "
@@ -229,12 +231,22 @@ def table(
     output: Annotated[Path | None, typer.Option("--output", "-o", help="Write to a file.",
                                                 show_default="stdout")] = None,
 ) -> None:
-    """Print a robustness table (mean ± std over seeds and sequences, FAILS) from the store."""
+    """Print a robustness table (mean ± std over seeds and sequences, FAILS) or the
+    consistency table from the store."""
     with _bad_input():
-        from vio_bench.reports.tables import build_table, render
+        from vio_bench.reports.tables import (
+            build_consistency_table,
+            build_table,
+            render,
+            render_consistency,
+        )
 
-        text = render(build_table(results, kind.value, metric, dataset), format.value,
-                      precision)
+        if kind is TableKind.CONSISTENCY:
+            text = render_consistency(build_consistency_table(results, dataset),
+                                      format.value, precision)
+        else:
+            text = render(build_table(results, kind.value, metric, dataset), format.value,
+                          precision)
     if output is not None:
         output.write_text(text, encoding="utf-8")
         typer.echo(f"wrote {output}")

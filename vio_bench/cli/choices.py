@@ -11,11 +11,12 @@ from enum import StrEnum
 
 
 class TableKind(StrEnum):
-    """Robustness tables (``vio_bench.reports.tables``)."""
+    """Robustness tables and the consistency table (``vio_bench.reports.tables``)."""
 
     CALIBRATION = "calibration"
     SYNC = "sync"
     TRANSLATION = "translation"
+    CONSISTENCY = "consistency"
 
 
 class TableFormat(StrEnum):

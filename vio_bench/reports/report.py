@@ -7,6 +7,8 @@ The folder (what ``vio-bench report`` writes)::
     README.md             the same content for GitHub (relative image links)
     tables/<kind>.{md,tex,html,csv}             each robustness table (csv: numeric columns)
     tables/<kind>_robustness.{md,tex,csv}       its robustness summary
+    tables/consistency.{md,tex,html,csv}        the NEES table, when some estimator reports
+                                                pose covariances
     figures/*.png                               the figures
     provenance.csv        one line per (table cell, store row): job id (spec hash), run id,
                           status, sequence, seed, perturbation, metric value, failure
@@ -33,11 +35,12 @@ from typing import Any
 
 from vio_bench.core.errors import ConfigError, VioBenchError
 from vio_bench.reports import figures as figs
+from vio_bench.reports.consistency_section import ConsistencyItem, consistency_items
 from vio_bench.reports.summary import render_summary, summarise
 from vio_bench.reports.tables import (
     DECLARED_KINDS,
-    KINDS,
     PERTURBATION_NAMES,
+    ROBUSTNESS_KINDS,
     Table,
     build_table,
     render,
@@ -117,12 +120,14 @@ def report(
     (out / TABLES_DIR).mkdir(parents=True, exist_ok=True)
     (out / FIGURES_DIR).mkdir(parents=True, exist_ok=True)
     rows = store.rows()
-    tables = [item for kind in KINDS for item in _table_items(store.path, kind, metric, out)]
+    tables = [item for kind in ROBUSTNESS_KINDS
+              for item in _table_items(store.path, kind, metric, out)]
     figures = _figures(store, out, tables, training_logs, metric, datasets, svg)
     runs = store.runs()
     cells = _provenance(out, tables, rows, runs, metric)
     context = {"store": str(results_dir), "rows": rows, "runs": runs, "metric": metric,
-               "n_cells": len(cells)}
+               "n_cells": len(cells),
+               "consistency": consistency_items(store.path, out, TABLES_DIR)}
     (out / "index.html").write_text(_html_page(context, tables, figures), encoding="utf-8")
     (out / "README.md").write_text(_markdown_page(context, tables, figures), encoding="utf-8")
     log.info("report of %s written to %s", store.path, out)
@@ -379,7 +384,8 @@ def _html_grid(grid: list[list[str]], cls: str = "") -> str:
 def _html_page(ctx: dict[str, Any], tables: list[TableItem], figures: list[FigureItem]) -> str:
     e = html.escape
     n_img = sum(1 for f in figures if f.path)
-    n_tab = sum(1 for t in tables if t.table is not None)
+    n_tab = sum(1 for t in tables if t.table is not None) + sum(
+        1 for c in ctx["consistency"] if c.table is not None)
     body = [f'<h1>vio-bench report</h1><p class="meta">Results store <code>{e(ctx["store"])}'
             f'</code>; metric <code>{e(ctx["metric"])}</code>.</p>',
             "<nav><strong>Contents:</strong> <a href=\"#tables\">Tables</a> · "
@@ -399,6 +405,7 @@ def _html_page(ctx: dict[str, Any], tables: list[TableItem], figures: list[Figur
         links = " · ".join(f'<a href="{e(rel)}">{e(fmt)}</a>' for fmt, rel in t.files.items())
         body += [t.html.replace("<table ", '<table data-vb="table" ', 1),
                  t.summary_html, f'<p class="files">Files: {links}</p></section>']
+    body += [_consistency_html(c) for c in ctx["consistency"]]
     body.append('<h2 id="figures">Figures</h2>')
     for f in figures:
         body.append(f'<section id="fig-{e(f.key)}"><h3>{e(f.title)}</h3>')
@@ -426,6 +433,24 @@ def _html_page(ctx: dict[str, Any], tables: list[TableItem], figures: list[Figur
         "</body></html>", ""])
 
 
+def _consistency_html(c: ConsistencyItem) -> str:
+    e = html.escape
+    head = f'<section id="table-{e(c.key)}"><h3>{e(c.title)}</h3>'
+    if c.table is None:
+        return (head + f'<div class="placeholder"><strong>Not available:</strong> '
+                f"{e(c.missing)}</div></section>")
+    links = " · ".join(f'<a href="{e(rel)}">{e(fmt)}</a>' for fmt, rel in c.files.items())
+    return (head + c.html.replace("<table ", '<table data-vb="table" ', 1)
+            + f'<p class="files">Files: {links}</p></section>')
+
+
+def _consistency_md(c: ConsistencyItem) -> list[str]:
+    if c.table is None:
+        return [f"### {c.title}", "", f"> **Not available:** {c.missing}", ""]
+    links = " · ".join(f"[{fmt}]({rel})" for fmt, rel in c.files.items())
+    return [f"### {c.title}", "", c.md, f"Files: {links}", ""]
+
+
 # Markdown ---------------------------------------------------------------------------------
 def _md_grid(grid: list[list[str]]) -> str:
     esc = [[str(v).replace("|", "\\|") for v in row] for row in grid]
@@ -451,6 +476,8 @@ def _markdown_page(ctx: dict[str, Any], tables: list[TableItem],
             continue
         links = " · ".join(f"[{fmt}]({rel})" for fmt, rel in t.files.items())
         md += [t.md, t.summary_md, f"Files: {links}", ""]
+    for c in ctx["consistency"]:
+        md += _consistency_md(c)
     md += ["## Figures", ""]
     for f in figures:
         md += [f"### {f.title}", ""]

@@ -9,6 +9,9 @@ The kinds (:mod:`.kinds`, one declaration each):
   counts when its perturbation is ``dt`` alone, ``unsync`` alone or ``none`` (0 ms).
 - ``translation``: columns are the camera-IMU translation errors present (centimetres); a job
   counts when its perturbation is ``trans`` alone or ``none`` (0 cm).
+- ``consistency``: not a robustness table; one row per estimator with pose covariances and
+  per perturbation, the mean NEES of position and orientation with its 95 % bounds
+  (:mod:`.consistency`).
 
 The pieces: :mod:`.kinds` (which perturbation is a column), :mod:`.query` (rows from the
 store, one per experiment), :mod:`.stats` (a cell's mean ± std, counts and FAILS rule),
@@ -16,10 +19,20 @@ store, one per experiment), :mod:`.stats` (a cell's mean ± std, counts and FAIL
 ``html``).
 """
 
+from vio_bench.reports.tables.consistency import (
+    ConsistencyRow,
+    ConsistencyTable,
+    build_consistency_table,
+    consistency_datasets,
+    nees_bounds,
+    render_consistency,
+)
 from vio_bench.reports.tables.kinds import (
     BY_NAME,
+    CONSISTENCY,
     DECLARED_KINDS,
     PERTURBATION_NAMES,
+    ROBUSTNESS_KINDS,
     STANDARD_COLUMNS,
     TABLE_KINDS,
     Column,
@@ -37,22 +50,30 @@ KINDS = TABLE_KINDS
 
 __all__ = [
     "BY_NAME",
+    "CONSISTENCY",
     "DECLARED_KINDS",
     "FAILS",
     "FORMATS",
     "KINDS",
     "MISSING",
     "PERTURBATION_NAMES",
+    "ROBUSTNESS_KINDS",
     "STANDARD_COLUMNS",
     "TABLE_KINDS",
     "Cell",
     "Column",
+    "ConsistencyRow",
+    "ConsistencyTable",
     "Table",
     "TableKind",
+    "build_consistency_table",
     "build_table",
     "column_of",
+    "consistency_datasets",
     "metric_unit",
+    "nees_bounds",
     "render",
+    "render_consistency",
     "table_datasets",
     "table_kind",
     "tex_escape",

@@ -1,4 +1,4 @@
-"""The table kinds: one declaration per kind says which perturbation is its column.
+"""The table kinds: one declaration per robustness kind says which perturbation is its column.
 
 A kind's columns are the sizes of one perturbation field that the store's jobs ran, in the
 table unit, then the kind's unsized columns (e.g. ``unsync``). A job counts in a kind's table
@@ -7,7 +7,8 @@ when its perturbation is that field alone, one of the unsized kinds alone, or ``
 
 To add a table kind, add one :class:`TableKind` to :data:`DECLARED_KINDS`: the store query,
 the statistics and the renderers take everything they need from it. A job with no
-perturbation (``none``) is in the size-0 column of every kind.
+perturbation (``none``) is in the size-0 column of every kind. The ``consistency`` table
+(:data:`CONSISTENCY`) is a table of another shape, built by its own module.
 """
 
 from __future__ import annotations
@@ -121,8 +122,16 @@ DECLARED_KINDS: tuple[TableKind, ...] = (
 
 BY_NAME: dict[str, TableKind] = {k.name: k for k in DECLARED_KINDS}
 
-#: The kinds' names, e.g. for a command line's choices.
-TABLE_KINDS: tuple[str, ...] = tuple(BY_NAME)
+#: The robustness kinds' names (the declarations above), in report order.
+ROBUSTNESS_KINDS: tuple[str, ...] = tuple(BY_NAME)
+
+#: The consistency table (mean NEES per estimator and perturbation,
+#: :mod:`~vio_bench.reports.tables.consistency`): no perturbation is its column, so it has no
+#: declaration.
+CONSISTENCY = "consistency"
+
+#: Every table's name, e.g. for a command line's choices.
+TABLE_KINDS: tuple[str, ...] = (*ROBUSTNESS_KINDS, CONSISTENCY)
 
 #: Perturbation specs of the paper-style layout of each kind (shown even when not run).
 STANDARD_COLUMNS: dict[str, tuple[str, ...]] = {k.name: k.standard for k in DECLARED_KINDS}
@@ -137,6 +146,9 @@ def table_kind(name: str) -> TableKind:
     Raises:
         ConfigError: no kind of that name.
     """
+    if name == CONSISTENCY:
+        raise ConfigError("the consistency table is not a robustness table: build it with "
+                          "build_consistency_table")
     try:
         return BY_NAME[name]
     except KeyError:
