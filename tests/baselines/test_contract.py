@@ -138,6 +138,10 @@ def test_estimate_is_ok_with_one_finite_pose_per_frame(result, tiny):
     assert t_lo <= tr.t_ns[0] and tr.t_ns[-1] <= t_hi
     assert np.all(np.diff(tr.t_ns) > 0)
     assert tr.is_finite()
+    cov = est.pose_covariance  # optional; when given, usable at every pose (docs/metrics.md)
+    if cov is not None:
+        assert cov.shape == (len(tr), 6, 6)
+        assert np.all(np.isfinite(cov)) and np.all(np.linalg.eigvalsh(cov) > 0), name
 
 
 def test_estimate_starts_at_the_recorded_initial_state(result, tiny):
@@ -168,3 +172,7 @@ def test_estimate_is_causal(result, tiny, tmp_path):
     np.testing.assert_array_equal(got.t_ns, ref.t_ns)
     np.testing.assert_allclose(got.p, ref.p, atol=1e-9, rtol=0)
     np.testing.assert_allclose(got.R, ref.R, atol=1e-9, rtol=0)
+    if full.pose_covariance is not None:  # a pose's covariance uses no later data either
+        n = len(got)
+        np.testing.assert_allclose(part.pose_covariance[:n], full.pose_covariance[:n],
+                                   atol=1e-12, rtol=1e-9)
