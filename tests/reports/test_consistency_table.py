@@ -115,3 +115,9 @@ def test_the_report_has_the_section(store, tmp_path):
     for ext in ("md", "tex", "html", "csv"):
         assert (out / "tables" / f"consistency.{ext}").stat().st_size > 0
     assert "10.00 ↑" in (out / "README.md").read_text()
+    # every consistency row traces back to its store rows
+    prov = list(csv.DictReader(io.StringIO((out / "provenance.csv").read_text())))
+    lines = [p for p in prov if p["table"] == "consistency"]
+    none_rows = [p for p in lines if p["column"] == "none" and p["metric"] == "nees_rot"]
+    assert sorted(float(p["value"]) for p in none_rows) == [9.0, 10.0, 11.0]
+    assert "10.00 ↑" in text.split("Job ids per cell")[1]

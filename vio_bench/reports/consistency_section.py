@@ -2,14 +2,17 @@
 
 Files: ``tables/consistency.{md,tex,html,csv}`` (``consistency-<dataset>.*`` when several
 datasets have NEES rows; csv: the numeric columns). Without any estimator that reports pose
-covariances the section is a placeholder that says so.
+covariances the section is a placeholder that says so. Its rows are in the report's
+provenance like every table cell.
 """
 
 from __future__ import annotations
 
+import html
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from vio_bench.core.errors import ConfigError
 from vio_bench.reports.tables.consistency import (
@@ -64,3 +67,61 @@ def consistency_items(store_path: Path, out: Path, tables_dir: str) -> list[Cons
         items.append(ConsistencyItem(key, title, t, files, render_consistency(t, "html"),
                                      render_consistency(t, "md")))
     return items
+
+
+def provenance(items: list[ConsistencyItem], by_id: Mapping[str, Mapping[str, Any]]
+               ) -> tuple[list[dict[str, Any]], list[list[Any]]]:
+    """The consistency rows as provenance: ``(cells, lines)`` in the report's
+    ``provenance.json`` / ``provenance.csv`` layout, one line per (row, job, NEES key)."""
+    cells: list[dict[str, Any]] = []
+    lines: list[list[Any]] = []
+    for item in items:
+        if item.table is None:
+            continue
+        for row in item.table.rows:
+            cells.append({"table": item.key, "estimator": row.estimator,
+                          "column": row.perturbation, "n": row.n, "n_failed": row.n_failed,
+                          "text": f"{row.value_text(row.mean_pos, 2)} / "
+                                  f"{row.value_text(row.mean_rot, 2)}",
+                          "job_ids": list(row.job_ids)})
+            for jid in row.job_ids:
+                r = by_id[jid]
+                for key in ("nees_pos", "nees_rot"):
+                    value = (r.get("metrics") or {}).get(key)
+                    lines.append([item.key, row.estimator, row.perturbation, jid,
+                                  r.get("run_id") or "", r["status"], r["dataset"],
+                                  r["sequence"], r["seed"], r["perturbation"], key,
+                                  "" if value is None else value, r.get("reason") or "",
+                                  r.get("trajectory_path") or "",
+                                  r.get("fingerprint") or r.get("estimator_version") or "",
+                                  r.get("harness_fingerprint") or ""])
+    return cells, lines
+
+
+def trace_rows(items: list[ConsistencyItem]) -> list[list[str]]:
+    """Rows of the report's "job ids per cell" table for the consistency rows."""
+    return [[item.key, row.estimator, row.perturbation,
+             f"{row.value_text(row.mean_pos, 2)} / {row.value_text(row.mean_rot, 2)}",
+             " ".join(j[:12] for j in row.job_ids)]
+            for item in items if item.table is not None for row in item.table.rows]
+
+
+def section_html(c: ConsistencyItem) -> str:
+    """The section on the report's web page: the table (marked for the page check) and its
+    files, or a placeholder."""
+    e = html.escape
+    head = f'<section id="table-{e(c.key)}"><h3>{e(c.title)}</h3>'
+    if c.table is None:
+        return (head + f'<div class="placeholder"><strong>Not available:</strong> '
+                f"{e(c.missing)}</div></section>")
+    links = " · ".join(f'<a href="{e(rel)}">{e(fmt)}</a>' for fmt, rel in c.files.items())
+    return (head + c.html.replace("<table ", '<table data-vb="table" ', 1)
+            + f'<p class="files">Files: {links}</p></section>')
+
+
+def section_md(c: ConsistencyItem) -> list[str]:
+    """The section in the report's README, as lines."""
+    if c.table is None:
+        return [f"### {c.title}", "", f"> **Not available:** {c.missing}", ""]
+    links = " · ".join(f"[{fmt}]({rel})" for fmt, rel in c.files.items())
+    return [f"### {c.title}", "", c.md, f"Files: {links}", ""]

@@ -34,8 +34,8 @@ from pathlib import Path
 from typing import Any
 
 from vio_bench.core.errors import ConfigError, VioBenchError
+from vio_bench.reports import consistency_section as nees
 from vio_bench.reports import figures as figs
-from vio_bench.reports.consistency_section import ConsistencyItem, consistency_items
 from vio_bench.reports.summary import render_summary, summarise
 from vio_bench.reports.tables import (
     DECLARED_KINDS,
@@ -124,10 +124,10 @@ def report(
               for item in _table_items(store.path, kind, metric, out)]
     figures = _figures(store, out, tables, training_logs, metric, datasets, svg)
     runs = store.runs()
-    cells = _provenance(out, tables, rows, runs, metric)
+    consistency = nees.consistency_items(store.path, out, TABLES_DIR)
+    cells = _provenance(out, tables, rows, runs, metric, consistency)
     context = {"store": str(results_dir), "rows": rows, "runs": runs, "metric": metric,
-               "n_cells": len(cells),
-               "consistency": consistency_items(store.path, out, TABLES_DIR)}
+               "n_cells": len(cells), "consistency": consistency}
     (out / "index.html").write_text(_html_page(context, tables, figures), encoding="utf-8")
     (out / "README.md").write_text(_markdown_page(context, tables, figures), encoding="utf-8")
     log.info("report of %s written to %s", store.path, out)
@@ -235,7 +235,8 @@ _PROV_COLUMNS = ("table", "estimator", "column", "job_id", "run_id", "status", "
 
 
 def _provenance(out: Path, tables: list[TableItem], rows: list[dict[str, Any]],
-                runs: list[dict[str, Any]], metric: str) -> list[dict[str, Any]]:
+                runs: list[dict[str, Any]], metric: str,
+                consistency: list[nees.ConsistencyItem]) -> list[dict[str, Any]]:
     by_id = {r["job_id"]: r for r in rows}
     cells, lines = [], []
     for item in tables:
@@ -260,6 +261,8 @@ def _provenance(out: Path, tables: list[TableItem], rows: list[dict[str, Any]],
                                   r.get("reason") or "", r.get("trajectory_path") or "",
                                   r.get("fingerprint") or r.get("estimator_version") or "",
                                   r.get("harness_fingerprint") or ""])
+    more_cells, more_lines = nees.provenance(consistency, by_id)
+    cells, lines = cells + more_cells, lines + more_lines
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(_PROV_COLUMNS)
@@ -405,7 +408,7 @@ def _html_page(ctx: dict[str, Any], tables: list[TableItem], figures: list[Figur
         links = " · ".join(f'<a href="{e(rel)}">{e(fmt)}</a>' for fmt, rel in t.files.items())
         body += [t.html.replace("<table ", '<table data-vb="table" ', 1),
                  t.summary_html, f'<p class="files">Files: {links}</p></section>']
-    body += [_consistency_html(c) for c in ctx["consistency"]]
+    body += [nees.section_html(c) for c in ctx["consistency"]]
     body.append('<h2 id="figures">Figures</h2>')
     for f in figures:
         body.append(f'<section id="fig-{e(f.key)}"><h3>{e(f.title)}</h3>')
@@ -422,7 +425,8 @@ def _html_page(ctx: dict[str, Any], tables: list[TableItem], figures: list[Figur
              "provenance.json</a> holds the runs and each cell's job ids.</p>",
              "<h3>Runs in the store</h3>", _html_grid(_runs_grid(ctx["runs"]), "runs"),
              f"<details><summary>Job ids per cell ({ctx['n_cells']} cells)</summary>",
-             _html_grid(_trace_grid(tables), "trace"), "</details>",
+             _html_grid(_trace_grid(tables) + nees.trace_rows(ctx["consistency"]), "trace"),
+             "</details>",
              '<p id="vio-bench-check" data-status="pending" hidden></p>']
     return "\n".join([
         "<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">',
@@ -431,24 +435,6 @@ def _html_page(ctx: dict[str, Any], tables: list[TableItem], figures: list[Figur
         "<title>vio-bench report</title>", f"<style>{_CSS}</style></head>",
         "<body><main>", *body, "</main>", f"<script>{_CHECK_SCRIPT}</script>",
         "</body></html>", ""])
-
-
-def _consistency_html(c: ConsistencyItem) -> str:
-    e = html.escape
-    head = f'<section id="table-{e(c.key)}"><h3>{e(c.title)}</h3>'
-    if c.table is None:
-        return (head + f'<div class="placeholder"><strong>Not available:</strong> '
-                f"{e(c.missing)}</div></section>")
-    links = " · ".join(f'<a href="{e(rel)}">{e(fmt)}</a>' for fmt, rel in c.files.items())
-    return (head + c.html.replace("<table ", '<table data-vb="table" ', 1)
-            + f'<p class="files">Files: {links}</p></section>')
-
-
-def _consistency_md(c: ConsistencyItem) -> list[str]:
-    if c.table is None:
-        return [f"### {c.title}", "", f"> **Not available:** {c.missing}", ""]
-    links = " · ".join(f"[{fmt}]({rel})" for fmt, rel in c.files.items())
-    return [f"### {c.title}", "", c.md, f"Files: {links}", ""]
 
 
 # Markdown ---------------------------------------------------------------------------------
@@ -477,7 +463,7 @@ def _markdown_page(ctx: dict[str, Any], tables: list[TableItem],
         links = " · ".join(f"[{fmt}]({rel})" for fmt, rel in t.files.items())
         md += [t.md, t.summary_md, f"Files: {links}", ""]
     for c in ctx["consistency"]:
-        md += _consistency_md(c)
+        md += nees.section_md(c)
     md += ["## Figures", ""]
     for f in figures:
         md += [f"### {f.title}", ""]
@@ -492,5 +478,6 @@ def _markdown_page(ctx: dict[str, Any], tables: list[TableItem],
            "holds the runs and each cell's job ids.", "", "### Runs in the store", "",
            _md_grid(_runs_grid(ctx["runs"])), "",
            f"<details><summary>Job ids per cell ({ctx['n_cells']} cells)</summary>", "",
-           _md_grid(_trace_grid(tables)), "", "</details>", ""]
+           _md_grid(_trace_grid(tables) + nees.trace_rows(ctx["consistency"])), "",
+           "</details>", ""]
     return "\n".join(md)
