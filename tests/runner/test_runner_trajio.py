@@ -63,3 +63,23 @@ def test_evaluate_files_across_formats(tmp_path, truth):
     assert out["metrics"]["ate_none"] == pytest.approx(0.3)
     assert out["metrics"]["ate_se3"] == pytest.approx(0.0, abs=1e-9)
     assert out["alignment"] == "none" and out["metrics"]["ate_rmse"] == pytest.approx(0.3)
+
+
+def test_evaluate_files_reads_the_covariance_file_beside_a_tum_estimate(tmp_path, truth):
+    from vio_bench.runner.posecov import write_pose_covariance
+
+    write_tum(tmp_path / "ref.tum", truth)
+    shifted = Trajectory(truth.t_ns, truth.p + [0.3, 0.0, 0.0], truth.q_xyzw)
+    write_tum(tmp_path / "est.tum", shifted)
+    plain = evaluate_files(tmp_path / "ref.tum", tmp_path / "est.tum", "none")
+    assert plain["estimate"]["pose_covariance"] is None
+    assert np.isnan(plain["metrics"]["nees_pos"])
+    cov = np.tile(np.diag([0.01] * 3 + [0.09] * 3), (len(shifted), 1, 1))
+    write_pose_covariance(tmp_path / "est.cov.npz", shifted.t_ns, cov)
+    out = evaluate_files(tmp_path / "ref.tum", tmp_path / "est.tum", "none")
+    assert out["estimate"]["pose_covariance"] == str(tmp_path / "est.cov.npz")
+    assert out["metrics"]["nees_pos"] == pytest.approx(1.0)  # 0.3 m at sigma 0.3 m
+    assert out["metrics"]["nees_rot"] == pytest.approx(0.0, abs=1e-12)
+    write_pose_covariance(tmp_path / "est.cov.npz", shifted.t_ns[:-1], cov[:-1])
+    with pytest.raises(DataFormatError, match="not the trajectory's"):
+        evaluate_files(tmp_path / "ref.tum", tmp_path / "est.tum", "none")

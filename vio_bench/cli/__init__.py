@@ -332,6 +332,8 @@ def eval_files(
     r, e = out["reference"], out["estimate"]
     typer.echo(f"reference {r['path']} ({r['format']}, {r['poses']} poses)")
     typer.echo(f"estimate  {e['path']} ({e['format']}, {e['poses']} poses)")
+    if e.get("pose_covariance"):
+        typer.echo(f"pose covariances {e['pose_covariance']}")
     typer.echo(f"alignment {out['alignment']}")
     width = max(len(k) for k in out["metrics"])
     for k, v in out["metrics"].items():

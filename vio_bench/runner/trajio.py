@@ -99,7 +99,9 @@ def evaluate_files(reference: str | Path, estimate: str | Path,
 
     Returns:
         ``{"reference": {...}, "estimate": {...}, "alignment": .., "metrics": {...}}`` with the
-        files' formats and pose counts and the ``metrics.evaluate`` row; with ``rpe_delta``
+        files' formats and pose counts, the estimate's covariance file (``X.cov.npz`` beside
+        ``X.tum``, :mod:`~vio_bench.runner.posecov`, read when present, for the NEES) or
+        ``None``, and the ``metrics.evaluate`` row; with ``rpe_delta``
         also ``"rpe_delta": {"delta", "unit", "pairs", "trans_m": {..}, "rot_deg": {..}}``,
         the statistics (``rmse``, ``mean``, ``median``, ``std``, ``min``, ``max``) of the
         translation (m) and rotation (deg) errors. The pairs are taken on the estimate
@@ -109,14 +111,18 @@ def evaluate_files(reference: str | Path, estimate: str | Path,
         MetricError: as ``metrics.evaluate``; or ``rpe_delta`` gives no pair.
     """
     from vio_bench.metrics import evaluate
+    from vio_bench.runner.posecov import covariance_path, read_pose_covariance
 
     ref_fmt, est_fmt = detect_format(reference), detect_format(estimate)
     ref = load_trajectory(reference, ref_fmt)
     est = load_trajectory(estimate, est_fmt)
-    metrics = evaluate(est, ref, alignment=alignment)
+    cov_file = covariance_path(estimate)
+    cov = read_pose_covariance(cov_file, est.t_ns) if cov_file.is_file() else None
+    metrics = evaluate(est, ref, alignment=alignment, pose_covariance=cov)
     out: dict[str, Any] = {
         "reference": {"path": str(reference), "format": ref_fmt, "poses": len(ref)},
-        "estimate": {"path": str(estimate), "format": est_fmt, "poses": len(est)},
+        "estimate": {"path": str(estimate), "format": est_fmt, "poses": len(est),
+                     "pose_covariance": str(cov_file) if cov is not None else None},
         "alignment": alignment,
         "metrics": metrics,
     }
