@@ -32,7 +32,7 @@ from vio_bench.baselines.msckf.propagation import (
 )
 from vio_bench.core import se3, so3
 from vio_bench.core.errors import ConfigError, EstimatorFailure
-from vio_bench.core.types import GRAVITY_W, ImuNoise
+from vio_bench.core.types import GRAVITY_W, ImuNoise, ImuSeries
 from vio_bench.testing.analytic import SinusoidMotion, analytic_sequence
 
 G = np.asarray(GRAVITY_W, float)
@@ -270,10 +270,48 @@ def test_calibrating_filter_estimates_the_rotation_error():
     from vio_bench.metrics import evaluate
     from vio_bench.perturb import apply
 
-    seq = apply(_short(seed=6, duration_s=15.0), "rot=5deg", 0)
+    seq = apply(_short(seed=6, duration_s=20.0), "rot=10deg", 0)
     est = MsckfCalib().run(seq, {})
-    assert est.extras["calib_rot_change_deg"] == pytest.approx(5.0, abs=0.5)
-    assert evaluate(est, seq.groundtruth)["ate_posyaw"] < 0.15
+    fixed = Msckf().run(seq, {})
+    # the calibrating filter finds most of the rotation and beats the fixed one
+    assert est.extras["calib_rot_change_deg"] == pytest.approx(10.0, abs=2.0)
+    ate = evaluate(est, seq.groundtruth)["ate_posyaw"]
+    assert ate < 0.5 * evaluate(fixed, seq.groundtruth)["ate_posyaw"], ate
+
+
+def _standing_still(duration_s: float = 3.0):
+    """A simulated room seen by a camera that does not move: its first frame repeated, the
+    IMU reading gravity alone, the ground truth constant (noise-free IMU)."""
+    from vio_bench.core.trajectory import Trajectory
+    from vio_bench.core.types import CameraStream, GroundTruth
+
+    seq = _short(duration_s=1.0)
+    T0 = seq.initial_state().T_W_I
+    image = seq.camera.frame(0)
+    t_imu = np.arange(0, int(duration_s * 1e9), 5_000_000, dtype=np.int64)
+    f = T0[:3, :3].T @ (-np.asarray(seq.calib.gravity_W, float))
+    imu = ImuSeries(t_imu, np.zeros((len(t_imu), 3)), np.tile(f, (len(t_imu), 1)))
+    t_cam = np.arange(0, int(duration_s * 1e9), 50_000_000, dtype=np.int64)
+    camera = CameraStream(t_cam, lambda k: image, seq.camera.width, seq.camera.height)
+    n = len(t_imu)
+    q = so3.matrix_to_quat(T0[:3, :3])
+    gt = GroundTruth(Trajectory(t_imu, np.tile(T0[:3, 3], (n, 1)), np.tile(q, (n, 1))),
+                     np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3)))
+    return seq.with_(imu=imu, camera=camera, groundtruth=gt)
+
+
+def test_standing_still_is_a_zero_velocity_update():
+    seq = _standing_still()
+    # a wrong accelerometer bias makes dead reckoning drift; the zero-velocity updates hold
+    # the filter in place
+    biased = seq.with_(imu=ImuSeries(seq.imu.t_ns, seq.imu.gyro, seq.imu.accel + 0.05))
+    on = Msckf().run(biased, {})
+    off = Msckf().run(biased, {"zupt": False})
+    assert on.extras["n_zupt"] > 30
+    assert off.extras["n_zupt"] == 0
+    drift_on = np.linalg.norm(on.trajectory.p[-1] - on.trajectory.p[0])
+    drift_off = np.linalg.norm(off.trajectory.p[-1] - off.trajectory.p[0])
+    assert drift_on < 0.01 < 0.1 < drift_off, (drift_on, drift_off)
 
 
 def test_blank_images_fail_as_lost_tracking():

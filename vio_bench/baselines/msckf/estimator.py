@@ -28,12 +28,18 @@ from __future__ import annotations
 import heapq
 import logging
 import time
+from collections import deque
 from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
-from vio_bench.baselines.frontend import FeatureTracker, tracked_camera
+from vio_bench.baselines.frontend import (
+    FeatureTracker,
+    TrackedFrame,
+    median_parallax_px,
+    tracked_camera,
+)
 from vio_bench.baselines.msckf.filter import Extrinsic, MsckfFilter
 from vio_bench.baselines.msckf.params import (
     CalibParams,
@@ -55,6 +61,9 @@ from vio_bench.estimator.output import PoseCollector, check_divergence
 from vio_bench.estimator.params import merge_params
 
 log = logging.getLogger(__name__)
+
+#: Gate of the zero-velocity update: the 99.9 % chi-square quantile, 3 degrees of freedom.
+_ZUPT_GATE_CHI2 = 16.27
 
 
 class Msckf:
@@ -173,10 +182,12 @@ class _Run:
                                 P_calib=P_calib, P_cross=cross)
         self.origin = x.p.copy()
         self.out = PoseCollector()
-        self.covariances: list[np.ndarray] = []
         self.n_lost = 0
         self.feature_counts: list[int] = []
         self.R_C_prev: np.ndarray | None = None
+        # recent frames and their camera attitudes, for the zero-velocity test
+        self.recent: deque[tuple[TrackedFrame, np.ndarray]] = deque(
+            maxlen=self.p.zupt_window_frames + 1)
         self.timing = {"frontend": 0.0, "filter": 0.0}
 
     # the agenda: reports at frame stamps, frame processing at image times ----------------
@@ -230,6 +241,9 @@ class _Run:
         tic = time.perf_counter()
         self.feature_counts.append(len(frame))
         self._check_tracking(len(frame), ev.t_ns)
+        self.recent.append((frame, R_W_C))
+        if p.zupt and self._standing_still():
+            filt.update_zero_velocity(p.zupt_vel_sigma_mps, _ZUPT_GATE_CHI2)
         ended = self.tracks.add_frame(clone.clone_id, frame.ids, frame.norm)
         todo = {t: o for t, o in ended.items() if len(o) >= p.min_track_length}
         if len(filt.clones) > p.max_clones:
@@ -248,6 +262,15 @@ class _Run:
         self._check_state()
         self.R_C_prev = filt.x.R @ filt.calib.R_I_C
         self.timing["filter"] += time.perf_counter() - tic
+
+    def _standing_still(self) -> bool:
+        """Whether the images show no translation over the last ``zupt_window_frames``."""
+        if len(self.recent) < self.recent.maxlen:
+            return False
+        (ref, R_ref), (cur, R_cur) = self.recent[0], self.recent[-1]
+        parallax, n = median_parallax_px(ref, cur, self.tracker.undistorter.focal_px,
+                                         R_cur.T @ R_ref)
+        return n >= self.p.min_tracked_features and parallax < self.p.zupt_max_parallax_px
 
     def _report(self, t_ns: int) -> None:
         """Record the nominal-body pose and its covariance at ``t_ns``."""
@@ -272,8 +295,7 @@ class _Run:
             J[3:6, N_IMU:N_IMU + 3] = -x.R @ so3.hat(ext.R_I_C @ p_C_B)
             J[3:6, N_IMU + 3:N_IMU + 6] = x.R
         cov = J @ P @ J.T
-        self.out.add(t_ns, R_W_B, p_W_B)
-        self.covariances.append(0.5 * (cov + cov.T))
+        self.out.add(t_ns, R_W_B, p_W_B, cov=0.5 * (cov + cov.T))
         self.timing["filter"] += time.perf_counter() - tic
 
     # failure checks ---------------------------------------------------------------------
@@ -312,6 +334,7 @@ class _Run:
             "n_features_used": int(st.n_features_used),
             "n_features_rejected_chi2": int(st.n_features_rejected_chi2),
             "n_features_rejected_geometry": int(st.n_features_rejected_geometry),
+            "n_zupt": int(st.n_zupt),
             "mean_features": float(np.mean(counts)) if counts else 0.0,
             "final_bias_gyro": [float(v) for v in x.bg],
             "final_bias_accel": [float(v) for v in x.ba],

@@ -63,6 +63,7 @@ class UpdateStats:
     n_features_used: int = 0
     n_features_rejected_chi2: int = 0
     n_features_rejected_geometry: int = 0
+    n_zupt: int = 0
     residual_rows: list[int] = field(default_factory=list)
 
 
@@ -274,6 +275,18 @@ class MsckfFilter:
             for k, cl in enumerate(self.clones):
                 cl.R = dR[k] @ cl.R
                 cl.p = cl.p + d[k, 3:]
+
+    def update_zero_velocity(self, sigma_mps: float, gate_chi2: float) -> bool:
+        """Fuse ``v = 0`` with noise ``sigma_mps`` unless its Mahalanobis distance exceeds
+        ``gate_chi2``; True when fused."""
+        H = np.zeros((3, self.dim))
+        H[:, V] = np.eye(3)
+        r = -self.x.v
+        if self.mahalanobis2(H[:, V], r, np.arange(V.start, V.stop), sigma_mps**2) > gate_chi2:
+            return False
+        self.update(H, r, sigma_mps**2)
+        self.stats.n_zupt += 1
+        return True
 
     # analysis ---------------------------------------------------------------------------
     def unobservable_basis(self) -> np.ndarray:
