@@ -18,7 +18,8 @@ runner = CliRunner()
 
 def summary(**counts: int) -> SimpleNamespace:
     base = {"n_jobs": 2, "n_done": 2, "n_failed": 0, "n_skipped": 0, "n_reevaluated": 0,
-            "n_input_failed": 0}
+            "n_input_failed": 0, "n_elsewhere": 0, "n_elsewhere_running": 0,
+            "elsewhere_holders": []}
     return SimpleNamespace(store_path="res/results.sqlite", **{**base, **counts})
 
 

@@ -372,6 +372,87 @@ class Weighted(Unseeded):
         return Estimate(Trajectory(poses.t_ns, poses.p + float(text), poses.q_xyzw))
 
 
+class WorkerKiller(NoisyTruth):
+    """Kills the process that started its job (a Dask worker) on its first ``kills`` runs of a
+    job, as a worker machine that dies would; then returns the noisy truth."""
+
+    name = "worker-killer"
+
+    def default_params(self) -> dict[str, Any]:
+        return {**super().default_params(), "kills": 1}
+
+    def run(self, seq: Sequence, params: dict[str, Any]) -> Estimate:
+        folder = Path(params["marker_dir"])
+        tag = f"kill-{seq.id.replace('/', '_')}-{params['seed']}"
+        if len(list(folder.glob(f"{tag}-*.kill"))) < params["kills"]:
+            Path(folder, f"{tag}-{uuid.uuid4().hex}.kill").write_text("")
+            os.kill(os.getppid(), signal.SIGKILL)
+            time.sleep(60)  # the job process exits once it sees its parent gone
+            raise AssertionError("unreachable")
+        return super().run(seq, params)
+
+
+class Hog(Unseeded):
+    """Takes ``hog_mb`` MiB of memory, 8 MiB at a time (each page touched), then returns the
+    ground truth."""
+
+    name = "hog"
+
+    def default_params(self) -> dict[str, Any]:
+        return {"marker_dir": "", "hog_mb": 0}
+
+    def run(self, seq: Sequence, params: dict[str, Any]) -> Estimate:
+        _mark(self.name, seq, params)
+        held = []
+        for _ in range(int(params["hog_mb"]) // 8):
+            held.append(np.ones(8 * 1024 * 1024, dtype=np.uint8))
+            time.sleep(0.005)
+        return super().run(seq, params)
+
+
+class NoMemory(Unseeded):
+    """Raises ``MemoryError`` as numpy does when an allocation fails."""
+
+    name = "no-memory"
+
+    def run(self, seq: Sequence, params: dict[str, Any]) -> Estimate:
+        _mark(self.name, seq, params)
+        raise MemoryError("Unable to allocate 80.0 GiB for an array with shape (10737418240,)")
+
+
+class FrameVanisher(PixelSum):
+    """Deletes the file ``delete`` (one of the sequence's frames) and then reads every frame,
+    as a dataset folder cleaned up while a sweep runs."""
+
+    name = "frame-vanisher"
+
+    def default_params(self) -> dict[str, Any]:
+        return {"marker_dir": "", "delete": ""}
+
+    def run(self, seq: Sequence, params: dict[str, Any]) -> Estimate:
+        if params["delete"]:
+            Path(params["delete"]).unlink(missing_ok=True)
+        return super().run(seq, params)
+
+
+class FrameSkipper(Unseeded):
+    """Reads every frame, skips those that fail to load, and returns the ground truth: an
+    estimator that hides input faults."""
+
+    name = "frame-skipper"
+    reads_images = True
+
+    def run(self, seq: Sequence, params: dict[str, Any]) -> Estimate:
+        for k in range(len(seq.camera)):
+            try:
+                seq.camera.frame(k)
+            except Exception:  # noqa: BLE001 - the point of this double
+                continue
+        return super().run(seq, params)
+
+
+FAULTS = (PixelSum, WorkerKiller, Hog, NoMemory, FrameVanisher, FrameSkipper)
+
 ALL = (NoisyTruth, Slow, Unseeded, FrameReader, Raiser, Buggy, Hang, NanPoses, Diverge,
        FloorDrift, Segfault, OomKilled, Exits)
 BROKEN = ("raiser", "buggy", "hang", "nan-poses", "diverge", "segfault", "oom-killed", "exits")
@@ -386,12 +467,43 @@ def estimators(*names: str) -> EstimatorRegistry:
     return reg
 
 
+def fault_estimators(*names: str) -> EstimatorRegistry:
+    """A registry of the named doubles of :data:`ALL` and :data:`FAULTS` and the installed
+    ``zero-motion`` and ``imu-only`` floors."""
+    from vio_bench.baselines.imu_only import ImuOnly
+    from vio_bench.baselines.zero_motion import ZeroMotion
+
+    reg = EstimatorRegistry()
+    for cls in (*ALL, *FAULTS, ZeroMotion, ImuOnly):
+        if cls.name in names:
+            reg.register(cls.name, cls, "tests")
+    return reg
+
+
 def datasets() -> DatasetRegistry:
     reg = DatasetRegistry()
     reg.register("tiny", open_tiny, "tests")
     reg.register("versioned-tiny", open_versioned_tiny, "tests")
     reg.register("fragile-tiny", open_fragile_tiny, "tests")
     return reg
+
+
+def plugin_env(site: Path, estimators: dict[str, str]) -> dict[str, str]:
+    """Environment of a process that sees the doubles as installed plugins: the datasets
+    ``tiny`` and ``fragile-tiny`` and ``estimators`` (``{name: "module:Class"}``)."""
+    dist = Path(site) / "vio_bench_test_doubles-0.0.dist-info"
+    dist.mkdir(parents=True, exist_ok=True)
+    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: vio-bench-test-doubles\n"
+                                   "Version: 0.0\n")
+    lines = ["[vio_bench.estimators]", *(f"{k} = {v}" for k, v in estimators.items()),
+             "[vio_bench.datasets]", "tiny = runner_doubles:open_tiny",
+             "fragile-tiny = runner_doubles:open_fragile_tiny"]
+    (dist / "entry_points.txt").write_text("\n".join(lines) + "\n")
+    env = os.environ.copy()
+    here = str(Path(__file__).resolve().parent)
+    env["PYTHONPATH"] = os.pathsep.join(
+        [str(site), here] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
+    return env
 
 
 def markers(folder: Path) -> list[str]:

@@ -36,7 +36,13 @@ from vio_bench.cli.choices import (
     TrainKind,
     TrainLoss,
 )
-from vio_bench.cli.output import ProgressPrinter, estimator_info, json_text
+from vio_bench.cli.output import (
+    ProgressPrinter,
+    elsewhere_note,
+    estimator_info,
+    json_text,
+    run_summary_line,
+)
 
 # Defaults repeated here (not imported) to keep start-up light; tests check they match
 # vio_bench.runner.DEFAULT_DATASET / DEFAULT_RESULTS / DEFAULT_TIMEOUT_S.
@@ -164,6 +170,13 @@ def run(
     frame_cache: Annotated[bool, typer.Option(
         help="Render each simulated sequence's frames once into the on-disk cache before the "
         "jobs run (instead of in every job).")] = True,
+    max_memory: Annotated[str | None, typer.Option(
+        help="Per-job memory limit, e.g. 4G or 512M (binary units), or none. A job whose "
+        "processes use more resident memory is killed and fails with 'out of memory'.",
+        show_default="90% of the machine's memory / the jobs at once")] = None,
+    wait: Annotated[bool, typer.Option(
+        "--wait", help="Wait for the jobs another sweeper on the same results is running, "
+        "instead of leaving them to it.", show_default="off")] = False,
     verbose: Annotated[bool, typer.Option("--verbose", "-v", help="Log more.",
                                           show_default="off")] = False,
 ) -> None:
@@ -173,7 +186,9 @@ def run(
         from vio_bench.core.errors import ConfigError
         from vio_bench.runner import run_sweep
         from vio_bench.runner.grid import parse_seed_list
+        from vio_bench.runner.memory import parse_memory
 
+        max_memory_mb = parse_memory(max_memory) if max_memory is not None else None
         if seed_list and seeds != 1:
             raise ConfigError(f"give either --seeds ({seeds}) or --seed-list ({seed_list}), "
                               "not both")
@@ -186,7 +201,8 @@ def run(
                 results=results, jobs=jobs, executor=executor, timeout_s=timeout,
                 rerun_failed=rerun_failed, keep_stale=keep_stale,
                 divergence_fraction=diverge_fraction,
-                divergence_floor_m=diverge_floor, frame_cache=frame_cache, progress=printer,
+                divergence_floor_m=diverge_floor, frame_cache=frame_cache,
+                max_memory_mb=max_memory_mb, wait=wait, progress=printer,
             )
         except KeyboardInterrupt:
             printer.close()  # the bar first, then the message
@@ -194,19 +210,18 @@ def run(
             raise typer.Exit(EXIT_INTERRUPTED) from None
         finally:
             printer.close()
-    typer.echo(
-        f"{summary.n_jobs} job(s): {summary.n_done} done, {summary.n_failed} failed, "
-        f"{summary.n_skipped} already in the store; results in {summary.store_path}"
-    )
+    typer.echo(run_summary_line(summary))
+    if summary.n_elsewhere_running:
+        typer.echo(elsewhere_note(summary))
     if summary.n_reevaluated:
         typer.echo(f"{summary.n_reevaluated} stored row(s) evaluated again from their "
                    "trajectories: the metric code changed since they were made")
     if summary.n_input_failed:
         typer.echo(
             f"{summary.n_input_failed} job(s) did not run: their input failed (the sequence "
-            "did not load, the perturbation could not be made, or the estimator could not be "
-            "created or refused a parameter; reasons above); fix it and run the same command "
-            "again, they are retried", err=True)
+            "did not load, a frame could not be read, the perturbation could not be made, or "
+            "the estimator could not be created or refused a parameter; reasons above); fix it "
+            "and run the same command again, they are retried", err=True)
         raise typer.Exit(1)
 
 

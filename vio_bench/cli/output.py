@@ -42,6 +42,15 @@ class ProgressPrinter:
                 self._progress.start()
                 self._task = self._progress.add_task("jobs", total=event.total)
             return
+        if event.kind == "waiting":
+            target = self._progress.console if self._progress else self.console
+            target.print(f"waiting for {event.held} job(s) that another sweeper runs "
+                         f"({event.reason})", markup=False, highlight=False)
+            return
+        if event.kind == "elsewhere":
+            if self._progress is not None:
+                self._progress.update(self._task, completed=event.finished)
+            return
         if event.kind == "finished" and event.spec is not None:
             wall = f" {event.wall_time_s:.1f} s" if event.wall_time_s is not None else ""
             if event.status == "done":
@@ -57,6 +66,23 @@ class ProgressPrinter:
         if self._progress is not None:
             self._progress.stop()
             self._progress = None
+
+
+def run_summary_line(summary: Any) -> str:
+    """The last line of ``vio-bench run``: what happened to the grid's jobs."""
+    elsewhere = (f", {summary.n_elsewhere} left to another sweeper"
+                 if summary.n_elsewhere else "")
+    return (f"{summary.n_jobs} job(s): {summary.n_done} done, {summary.n_failed} failed, "
+            f"{summary.n_skipped} already in the store{elsewhere}; results in "
+            f"{summary.store_path}")
+
+
+def elsewhere_note(summary: Any) -> str:
+    """What to do about the jobs another sweeper still runs."""
+    holders = "; ".join(summary.elsewhere_holders)
+    return (f"{summary.n_elsewhere_running} of them still running there ({holders}): their "
+            "rows are written when it finishes them. Run the same command again later, or "
+            "with --wait, to have them all")
 
 
 def estimator_info(reg: Any, name: str, run_by_default: bool) -> dict[str, Any]:

@@ -58,7 +58,11 @@ class ImageLoader:
         path = self.paths[k]
         img = cv2.imread(path, cv2.IMREAD_GRAYSCALE)
         if img is None:
-            raise DataFormatError(path, "cannot read image (missing or not an image file)")
+            if not Path(path).is_file():
+                raise DataFormatError(path, "image file is gone (it was there when the "
+                                      "sequence was loaded)")
+            raise DataFormatError(path, "cannot decode image (not an image file, or a "
+                                  "truncated or corrupt one)")
         w, h = self.rectify.size_in if self.rectify else (self.width, self.height)
         if img.shape != (h, w):
             raise DataFormatError(

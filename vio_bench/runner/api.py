@@ -10,6 +10,14 @@ runs again). It runs the rest on an executor and writes one row per job plus the
 trajectory as a TUM file (``RESULTS/trajectories/<job_id>.tum``) and the job's output
 (``RESULTS/logs/<job_id>.log``). Registries can be injected, so tests and other programs can
 run their own plugins without installing entry points.
+
+Several sweeps may share a store: each job is claimed just before it runs
+(:mod:`vio_bench.runner.lease`, :mod:`vio_bench.runner.sweeper`), so no job runs twice, and a
+job another live sweeper holds is left to it (or waited for). A job is killed when its
+processes use more memory than ``max_memory_mb`` (:mod:`vio_bench.runner.memory`). A
+trajectory is written to a temporary file and renamed into place before its row is written;
+a write the disk refuses stops the sweep with :class:`~vio_bench.runner.store.ResultsWriteError`
+and leaves the job to be run again.
 """
 
 from __future__ import annotations
@@ -40,9 +48,12 @@ from vio_bench.runner.grid import (
     seed_list,
 )
 from vio_bench.runner.job import JobOutcome
+from vio_bench.runner.lease import Heartbeat, LeasePolicy, Leases, Owner
+from vio_bench.runner.memory import default_max_memory_mb
 from vio_bench.runner.params import effective_params, resolve_params
 from vio_bench.runner.reevaluate import metrics_only_change, reevaluate
-from vio_bench.runner.store import DONE, FAILED, ResultRow, ResultsStore
+from vio_bench.runner.store import DONE, FAILED, ResultRow, ResultsStore, ResultsWriteError
+from vio_bench.runner.sweeper import Elsewhere, run_claimed
 
 log = logging.getLogger(__name__)
 
@@ -57,9 +68,11 @@ class SweepEvent:
     """A progress report from :func:`run_sweep`.
 
     Attributes:
-        kind: ``"plan"`` (once, before running), ``"finished"`` (per job run).
+        kind: ``"plan"`` (once, before running), ``"finished"`` (per job run),
+            ``"elsewhere"`` (per job found finished by another sweeper), ``"waiting"`` (before
+            each wait for the jobs other sweepers hold; ``reason`` names them).
         total: jobs to run in this invocation.
-        finished: jobs finished so far.
+        finished: jobs finished so far (here or, found so, by another sweeper).
         skipped: jobs skipped because the store has them.
         spec: the job (``"finished"`` only).
         status: ``"done"``/``"failed"`` (``"finished"`` only).
@@ -68,6 +81,7 @@ class SweepEvent:
         executor: executor description (``"plan"`` only).
         stale: jobs to run because their stored row was made by another version of the
             estimator (``"plan"`` only; counted in ``total``).
+        held: jobs another live sweeper holds (``"waiting"`` only).
     """
 
     kind: str
@@ -80,6 +94,7 @@ class SweepEvent:
     wall_time_s: float | None = None
     executor: str = ""
     stale: int = 0
+    held: int = 0
 
 
 @dataclass(frozen=True)
@@ -103,6 +118,14 @@ class SweepSummary:
         n_reevaluated: stored rows, stale only because the metric code changed, that were
             evaluated again from their trajectories instead of run (counted in ``n_skipped``;
             :mod:`vio_bench.runner.reevaluate`).
+        n_elsewhere: jobs to run that another sweeper on the same store ran instead (it
+            finished them while this sweep ran, or still held them when it ended); not
+            counted as done or failed here.
+        n_elsewhere_running: of ``n_elsewhere``, the jobs another sweeper still held when this
+            sweep ended (their rows come when it finishes them).
+        elsewhere_holders: the sweepers that held those, described.
+        max_memory_mb: the per-job memory limit applied, MiB (``0``: none; ``None``: each
+            remote worker's own default).
     """
 
     run_id: str
@@ -116,6 +139,10 @@ class SweepSummary:
     n_stale: int = 0
     n_input_failed: int = 0
     n_reevaluated: int = 0
+    n_elsewhere: int = 0
+    n_elsewhere_running: int = 0
+    elsewhere_holders: list[str] = field(default_factory=list)
+    max_memory_mb: float | None = None
 
 
 def git_revision(path: Path | None = None) -> str | None:
@@ -214,6 +241,9 @@ def run_sweep(
     divergence_fraction: float = DIVERGENCE_FRACTION,
     divergence_floor_m: float = DIVERGENCE_FLOOR_M,
     frame_cache: bool = True,
+    max_memory_mb: float | None = None,
+    wait: bool = False,
+    lease_policy: LeasePolicy | None = None,
     estimator_registry: Any = None,
     dataset_registry: Any = None,
     progress: Callable[[SweepEvent], None] | None = None,
@@ -242,6 +272,14 @@ def run_sweep(
         frame_cache: before running, let the dataset prepare every sequence that two or more
             jobs will read (:func:`prepare_sequences`; the simulator renders its frames once
             into the on-disk cache); not with a remote ``dask://`` scheduler.
+        max_memory_mb: per-job limit on the resident memory of the job's processes, MiB; a
+            job over it is killed and fails with ``out of memory: ...``. ``None``: 90 % of the
+            machine's memory divided by the jobs at once (on a remote scheduler, each worker
+            machine's memory divided by its cores); ``0``: no limit.
+        wait: wait for the jobs that another live sweeper on the same store holds, instead
+            of leaving them to it (they are reported in ``n_elsewhere_running``).
+        lease_policy: heartbeat, expiry and polling of the job leases (default
+            :class:`~vio_bench.runner.lease.LeasePolicy`).
         estimator_registry, dataset_registry: registries to use instead of the installed
             plugins; their factories must be importable module-level callables.
         progress: called with a :class:`SweepEvent` before running and after each job.
@@ -251,16 +289,23 @@ def run_sweep(
 
     Raises:
         ConfigError, PerturbSpecError, PluginError: for bad arguments, before anything runs.
+        ResultsWriteError: the results disk is full or cannot be written; the jobs whose
+            results were not written are run again by the next sweep.
     """
     if not (divergence_fraction >= 0 and divergence_floor_m >= 0):
         raise ConfigError("divergence thresholds must be non-negative")
+    if max_memory_mb is not None and not max_memory_mb >= 0:
+        raise ConfigError(f"max_memory_mb must be >= 0 (0: no limit), got {max_memory_mb}")
     grid = plan_sweep(
         dataset=dataset, sequences=sequences, estimators=estimators, perturb=perturb,
         sweeps=sweeps, seeds=seeds, params=params, timeout_s=timeout_s,
         estimator_registry=estimator_registry, dataset_registry=dataset_registry,
     )
     store = ResultsStore(results)
-    stored = store.statuses(j.job_id for j in grid)
+    # one read: a row finished after it was planned by another sweeper is told by finished_at
+    snapshot = store.snapshot(j.job_id for j in grid)
+    stored = {k: status for k, (status, _) in snapshot.items()}
+    seen = {k: at for k, (status, at) in snapshot.items() if status in (DONE, FAILED)}
     skip = {DONE} | (set() if rerun_failed else {FAILED})
     stale: set[str] = set()
     n_reevaluated = 0
@@ -302,6 +347,8 @@ def run_sweep(
 
     n_done = n_failed = n_input_failed = 0
     failures: list[tuple[str, str]] = []
+    elsewhere = Elsewhere()
+    limit_mb = max_memory_mb
     # (the workers of a remote cluster have their own disks)
     if todo and frame_cache and not executor.startswith("dask://"):
         readers = _image_readers({j.estimator for j in todo}, estimator_registry)
@@ -309,35 +356,81 @@ def run_sweep(
                           dataset_registry)
     if todo:
         ex = make_executor(executor, jobs, store.folder / "dask-scratch")
+        leases = Leases(store, Owner.this_process(run_id), lease_policy)
+        jobs_at_once = ex.slots if ex.local else None
+        if limit_mb is None and ex.local:
+            limit_mb = default_max_memory_mb(jobs_at_once)
+
+        def make_payload(spec: JobSpec) -> JobPayload:
+            return JobPayload(spec, estimator_registry, dataset_registry, divergence_fraction,
+                              divergence_floor_m, limit_mb, jobs_at_once)
+
+        def on_outcome(payload: JobPayload, outcome: JobOutcome) -> None:
+            nonlocal n_done, n_failed, n_input_failed
+            row = _store_outcome(store, payload.spec, outcome, run_id, git_rev,
+                                 replace_done=payload.spec.job_id in stale)
+            if row.status == DONE:
+                n_done += 1
+            else:
+                n_failed += 1
+                n_input_failed += row.failure_stage == INPUT_STAGE
+                failures.append((payload.spec.label(), row.reason))
+                log.info("failed: %s: %s", payload.spec.label(), row.reason)
+            if progress:
+                progress(SweepEvent("finished", len(todo), _accounted(), n_skipped,
+                                    payload.spec, row.status, row.reason, row.wall_time_s))
+
+        def _accounted() -> int:
+            return n_done + n_failed + len(elsewhere.finished)
+
+        def on_elsewhere(spec: JobSpec) -> None:
+            log.info("finished by another sweeper: %s", spec.label())
+            if progress:
+                progress(SweepEvent("elsewhere", len(todo), _accounted(), n_skipped, spec))
+
+        def on_wait(state: Elsewhere) -> None:
+            if progress:
+                progress(SweepEvent("waiting", len(todo), _accounted(), n_skipped,
+                                    reason="; ".join(state.holders()),
+                                    held=len(state.running)))
+
         try:
             if progress:
                 progress(SweepEvent("plan", len(todo), skipped=n_skipped, stale=len(stale),
                                     executor=ex.description))
-            store.mark_started_many(todo, run_id)
-            payloads = [JobPayload(spec, estimator_registry, dataset_registry,
-                                   divergence_fraction, divergence_floor_m) for spec in todo]
-            for payload, outcome in ex.run(payloads):
-                row = _store_outcome(store, payload.spec, outcome, run_id, git_rev,
-                                     replace_done=payload.spec.job_id in stale)
-                if row.status == DONE:
-                    n_done += 1
-                else:
-                    n_failed += 1
-                    n_input_failed += row.failure_stage == INPUT_STAGE
-                    failures.append((payload.spec.label(), row.reason))
-                    log.info("failed: %s: %s", payload.spec.label(), row.reason)
-                if progress:
-                    progress(SweepEvent("finished", len(todo), n_done + n_failed, n_skipped,
-                                        payload.spec, row.status, row.reason, row.wall_time_s))
+            with Heartbeat(leases):
+                elsewhere = run_claimed(
+                    todo, executor=ex, leases=leases, seen=seen, make_payload=make_payload,
+                    on_outcome=on_outcome, on_elsewhere=on_elsewhere, on_wait=on_wait,
+                    wait=wait)
         finally:
-            ex.close()
+            try:
+                ex.close()
+            finally:
+                _release(leases)
     elif progress:
         progress(SweepEvent("plan", 0, skipped=n_skipped))
+    if elsewhere.running:
+        log.warning("%d job(s) left to another sweeper that still runs them: %s",
+                    len(elsewhere.running), "; ".join(elsewhere.holders()))
     summary = SweepSummary(run_id, store.path, len(grid), n_skipped, n_done, n_failed,
                            failures, [j.job_id for j in grid], len(stale), n_input_failed,
-                           n_reevaluated)
-    store.end_run(run_id, {"n_done": n_done, "n_failed": n_failed, "n_skipped": n_skipped})
+                           n_reevaluated, len(elsewhere), len(elsewhere.running),
+                           elsewhere.holders(), limit_mb)
+    store.end_run(run_id, {"n_done": n_done, "n_failed": n_failed, "n_skipped": n_skipped,
+                           "n_elsewhere": len(elsewhere),
+                           "n_elsewhere_running": len(elsewhere.running),
+                           "max_memory_mb": limit_mb})
     return summary
+
+
+def _release(leases: Leases) -> None:
+    """Give up every lease of the sweep; a store that cannot be written any more (the error
+    that stopped the sweep) is only logged: its leases expire or die with this process."""
+    try:
+        leases.release_all()
+    except ConfigError as exc:
+        log.warning("could not release this sweep's job leases: %s", exc)
 
 
 def _image_readers(names: set[str], estimator_registry: Any = None) -> set[str]:
@@ -409,16 +502,28 @@ def _store_outcome(
     *, replace_done: bool = False,
 ) -> ResultRow:
     """Write the job's trajectory, log and row (replacing a stale ``done`` row when
-    ``replace_done``); returns the row."""
+    ``replace_done``); returns the row.
+
+    Raises:
+        ResultsWriteError: a file or the row could not be written (the disk is full); the
+            job's row is left as it was (``started``), so the next sweep runs it again.
+    """
     res = outcome.result
     traj_rel = None
     if res.t_ns is not None and len(res.t_ns):
-        traj_rel = _write_trajectory(store.folder, spec.job_id, res)
+        try:
+            traj_rel = _write_trajectory(store.folder, spec.job_id, res)
+        except OSError as exc:
+            raise _write_error(store.folder / TRAJECTORY_DIR / f"{spec.job_id}.tum", spec,
+                               exc) from exc
     text = outcome.log + ("\n" + res.traceback if res.traceback else "")
     if text.strip():
-        log_dir = store.folder / LOG_DIR
-        log_dir.mkdir(parents=True, exist_ok=True)
-        (log_dir / f"{spec.job_id}.log").write_text(text, encoding="utf-8")
+        log_path = store.folder / LOG_DIR / f"{spec.job_id}.log"
+        try:
+            log_path.parent.mkdir(parents=True, exist_ok=True)
+            log_path.write_text(text, encoding="utf-8")
+        except OSError as exc:
+            raise _write_error(log_path, spec, exc) from exc
     rtf = None
     if res.estimator_time_s and res.sequence_duration_s is not None and res.estimator_time_s > 0:
         rtf = res.sequence_duration_s / res.estimator_time_s
@@ -451,8 +556,29 @@ def _store_outcome(
     return row
 
 
+def _write_error(path: Path, spec: JobSpec, exc: OSError) -> ResultsWriteError:
+    import errno
+
+    full = exc.errno in (errno.ENOSPC, errno.EDQUOT)
+    why = "the disk is full" if full else "it cannot be written"
+    return ResultsWriteError(
+        f"{path}: {why} ({exc.strerror or exc}); the result of {spec.label()} was not kept "
+        "and the sweep stopped. Free space (or fix the folder) and run the same command "
+        "again: finished jobs are kept, this one runs again")
+
+
 def _write_trajectory(folder: Path, job_id: str, res: Any) -> str | None:
-    """The estimate as ``trajectories/<job_id>.tum`` (relative path), if it is writable."""
+    """The estimate as ``trajectories/<job_id>.tum`` (relative path), or ``None`` when it has
+    a non-finite pose or is not a valid trajectory.
+
+    The file is written under a temporary name and renamed into place, so a file under the
+    final name is always complete.
+
+    Raises:
+        OSError: the file could not be written (the temporary file is removed).
+    """
+    import os
+
     import numpy as np
 
     from vio_bench.core.trajectory import Trajectory
@@ -460,11 +586,18 @@ def _write_trajectory(folder: Path, job_id: str, res: Any) -> str | None:
 
     if not (np.isfinite(res.p).all() and np.isfinite(res.q_xyzw).all()):
         return None
-    rel = f"{TRAJECTORY_DIR}/{job_id}.tum"
     try:
-        (folder / TRAJECTORY_DIR).mkdir(parents=True, exist_ok=True)
-        write_tum(folder / rel, Trajectory(res.t_ns, res.p, res.q_xyzw))
-    except (OSError, ValueError) as exc:
-        log.warning("could not write trajectory of job %s: %s", job_id, exc)
+        traj = Trajectory(res.t_ns, res.p, res.q_xyzw)
+    except ValueError as exc:
+        log.warning("not a valid trajectory from job %s: %s", job_id, exc)
         return None
+    rel = f"{TRAJECTORY_DIR}/{job_id}.tum"
+    final = folder / rel
+    tmp = final.with_name(f".{final.name}.{os.getpid()}.tmp")
+    try:
+        write_tum(tmp, traj)
+        os.replace(tmp, final)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
     return rel

@@ -5,7 +5,13 @@ which calls :func:`main` with two file paths). It receives a pickled
 :class:`JobPayload` — the spec plus, for injected plugins, the registries — so a sequence is
 loaded by name inside the child and never pickled across. It writes a pickled
 :class:`ChildResult` back. Any failure of the estimator, its output or the metrics becomes a
-``failed`` result with a reason; the parent handles time-outs and crashes.
+``failed`` result with a reason; the parent handles time-outs, crashes and the memory limit.
+
+Frames are read lazily while the estimator runs. A frame that cannot be read then (a file
+that does not decode, one that has vanished) is an input failure naming the file, not the
+estimator's: the job's camera loader is watched (:class:`FrameWatch`), and a run during which
+a frame failed to load is ``failed`` with ``failure_stage = "input"``, whatever the estimator
+made of the error (it may have wrapped it, or carried on without the frame).
 
 Divergence rule: a finished estimate is ``failed`` ("diverged") when
 ``ate_posyaw > max(divergence_fraction * path_length, divergence_floor_m)`` — unless the
@@ -26,12 +32,12 @@ import sys
 import threading
 import time
 import traceback
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 
-from vio_bench.core.errors import ConfigError, EstimatorFailure
+from vio_bench.core.errors import ConfigError, DataFormatError, EstimatorFailure
 from vio_bench.core.jsonutil import jsonable
 from vio_bench.runner.fingerprint import dataset_fingerprint, estimator_fingerprint
 from vio_bench.runner.grid import JobSpec
@@ -58,6 +64,11 @@ class JobPayload:
             reference).
         datasets: a ``DatasetRegistry``, or ``None`` for the installed plugins.
         divergence_fraction, divergence_floor_m: the divergence rule (module docstring).
+        max_memory_mb: the job's memory limit, MiB (``0``: none; ``None``: the default of
+            the machine that runs it, :mod:`vio_bench.runner.memory`). Enforced by the
+            parent (:func:`vio_bench.runner.job.execute_job`).
+        jobs_at_once: jobs that run at once on the machine that runs this one, for the
+            default memory limit (``None``: one per CPU core there).
     """
 
     spec: JobSpec
@@ -65,6 +76,8 @@ class JobPayload:
     datasets: Any = None
     divergence_fraction: float = DIVERGENCE_FRACTION
     divergence_floor_m: float = DIVERGENCE_FLOOR_M
+    max_memory_mb: float | None = None
+    jobs_at_once: int | None = None
 
 
 @dataclass
@@ -172,6 +185,50 @@ def _failed(reason: str, **kw: Any) -> ChildResult:
     return ChildResult(status="failed", reason=reason, **kw)
 
 
+class FrameWatch:
+    """A camera loader that remembers the first frame it failed to load (and re-raises).
+
+    Args:
+        loader: the sequence's loader, ``loader(k) -> (H, W) uint8``.
+
+    Attributes:
+        fault: ``(k, error)`` of the first frame that failed to load, or ``None``.
+    """
+
+    def __init__(self, loader: Any) -> None:
+        self.loader = loader
+        self.fault: tuple[int, BaseException] | None = None
+
+    def __call__(self, k: int) -> np.ndarray:
+        try:
+            return self.loader(k)
+        except (DataFormatError, OSError) as exc:
+            if self.fault is None:
+                self.fault = (int(k), exc)
+            raise
+
+    def reason(self, seq_id: str) -> str:
+        """The failure reason of a run during which a frame failed to load."""
+        assert self.fault is not None
+        k, exc = self.fault
+        text = str(exc) if isinstance(exc, DataFormatError) else (
+            f"{getattr(exc, 'filename', None) or 'a frame file'}: {_describe(exc)}")
+        return f"reading frame {k} of {seq_id}: {text}"
+
+
+def _watched(seq: Any) -> tuple[Any, FrameWatch | None]:
+    """``seq`` with its camera loader watched (and the watch), or unchanged when it has no
+    camera."""
+    camera = getattr(seq, "camera", None)
+    if camera is None or not callable(getattr(camera, "loader", None)):
+        return seq, None
+    watch = FrameWatch(camera.loader)
+    try:
+        return replace(seq, camera=replace(camera, loader=watch)), watch
+    except TypeError:  # a plugin's own sequence type: not watched
+        return seq, None
+
+
 def _describe(exc: BaseException) -> str:
     if isinstance(exc, EstimatorFailure):
         return exc.reason
@@ -260,6 +317,7 @@ def run_payload(payload: JobPayload) -> ChildResult:
     except Exception as exc:  # e.g. a missing weights file: the run says so in full
         log.debug("no fingerprint for %s: %s", spec.label(), exc)
 
+    seq, frames = _watched(seq)
     t0 = time.perf_counter()
     try:
         estimate = est.run(seq, params)
@@ -268,8 +326,17 @@ def run_payload(payload: JobPayload) -> ChildResult:
         tb = "" if isinstance(exc, EstimatorFailure | ConfigError) else traceback.format_exc()
         # a ConfigError is a parameter (or checkpoint) the estimator refuses: no result
         stage = INPUT_STAGE if isinstance(exc, ConfigError) else RUN_STAGE
-        return _failed(_describe(exc), traceback=tb, estimator_time_s=elapsed,
+        reason = _describe(exc)
+        if frames is not None and frames.fault is not None:
+            stage, reason = INPUT_STAGE, frames.reason(seq.id)
+        elif isinstance(exc, MemoryError):
+            reason = f"out of memory: {reason}"
+        return _failed(reason, traceback=tb, estimator_time_s=elapsed,
                        failure_stage=stage,
+                       versions=package_versions(est), timing={"harness": harness}, **common)
+    if frames is not None and frames.fault is not None:  # it carried on without the frame
+        return _failed(frames.reason(seq.id), failure_stage=INPUT_STAGE,
+                       estimator_time_s=time.perf_counter() - t0,
                        versions=package_versions(est), timing={"harness": harness}, **common)
     est_time = time.perf_counter() - t0
     harness["run_s"] = est_time
@@ -347,6 +414,16 @@ def _watch_parent(ppid: int, period_s: float = 0.5) -> None:
             os._exit(ORPHAN_EXIT)
 
 
+def _prefer_as_oom_victim(score: int = 500) -> None:
+    """Ask the kernel to pick this job before its sweep when memory runs out (Linux): the
+    sweep survives and records the job as killed."""
+    try:
+        with open("/proc/self/oom_score_adj", "w") as f:
+            f.write(str(score))
+    except OSError:
+        pass
+
+
 def main(argv: list[str] | None = None) -> int:
     """Child entry point: read the payload file, run the job, write the result file."""
     args = sys.argv[1:] if argv is None else argv
@@ -357,6 +434,7 @@ def main(argv: list[str] | None = None) -> int:
     ppid = os.getppid()
     threading.Thread(target=_watch_parent, args=(ppid,), daemon=True).start()
     faulthandler.enable()  # a native crash leaves a Python traceback in the job's log
+    _prefer_as_oom_victim()
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     with open(payload_path, "rb") as f:
         payload = pickle.load(f)

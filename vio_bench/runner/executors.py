@@ -1,9 +1,16 @@
 """Where jobs run: a local pool (the default) or a Dask cluster; the same rows either way.
 
 An executor takes :class:`~vio_bench.runner.child.JobPayload` objects and yields
-``(payload, JobOutcome)`` pairs as jobs finish. Both executors call the same
+``(payload, JobOutcome)`` pairs as jobs finish. It pulls the payloads lazily, one per free
+slot (at most :attr:`slots` in flight), because the sweep claims each job only when it is
+about to start (:mod:`vio_bench.runner.sweeper`). Both executors call the same
 :func:`~vio_bench.runner.job.execute_job`, which starts one child process per job, so a job's
 result does not depend on where it ran. Dask is imported only when it is used.
+
+A Dask worker that dies while it runs a job (killed, out of memory, its machine gone) is
+replaced by Dask, which runs the job again on another worker; a job whose workers died more
+often than Dask allows (``distributed.scheduler.allowed-failures``, 3 by default) comes back
+as a failed outcome saying so, and the sweep goes on.
 """
 
 from __future__ import annotations
@@ -20,8 +27,9 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from vio_bench.core.errors import ConfigError
-from vio_bench.runner.child import JobPayload
+from vio_bench.runner.child import RUN_STAGE, ChildResult, JobPayload
 from vio_bench.runner.job import JobOutcome, execute_job, kill_running
+from vio_bench.runner.store import utc_now
 
 log = logging.getLogger(__name__)
 
@@ -29,9 +37,17 @@ _THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 
 class Executor(Protocol):
-    """Runs payloads; ``run`` yields results in completion order."""
+    """Runs payloads; ``run`` yields results in completion order.
+
+    Attributes:
+        description: for messages.
+        slots: jobs at once (the most payloads ``run`` pulls ahead of their results).
+        local: whether the jobs run on this machine.
+    """
 
     description: str
+    slots: int
+    local: bool
 
     def run(self, payloads: Iterable[JobPayload]) -> Iterator[tuple[JobPayload, JobOutcome]]:
         ...
@@ -67,6 +83,8 @@ class LocalExecutor:
         if self.jobs < 1:
             raise ConfigError(f"--jobs must be at least 1, got {self.jobs}")
         self.description = f"local pool, {self.jobs} job(s) at a time"
+        self.slots = self.jobs
+        self.local = True
         self._pool = ThreadPoolExecutor(max_workers=self.jobs, thread_name_prefix="vio-job")
         self._env = thread_limits(self.jobs) if self.jobs > 1 else {}
         self._stopping = threading.Event()
@@ -77,15 +95,23 @@ class LocalExecutor:
         return execute_job(payload, env=self._env)
 
     def run(self, payloads: Iterable[JobPayload]) -> Iterator[tuple[JobPayload, JobOutcome]]:
-        pending: dict[Future[JobOutcome | None], JobPayload] = {
-            self._pool.submit(self._run_one, p): p for p in payloads
-        }
+        source = iter(payloads)
+        pending: dict[Future[JobOutcome | None], JobPayload] = {}
+
+        def fill() -> None:
+            while len(pending) < self.jobs and not self._stopping.is_set():
+                payload = next(source, None)
+                if payload is None:
+                    return
+                pending[self._pool.submit(self._run_one, payload)] = payload
+
         try:
+            fill()
             while pending:
                 finished, _ = wait(pending, return_when=FIRST_COMPLETED)
-                for fut in finished:
-                    payload = pending.pop(fut)
-                    outcome = fut.result()
+                done = [(pending.pop(fut), fut.result()) for fut in finished]
+                fill()  # the next jobs start before these are recorded
+                for payload, outcome in done:
                     if outcome is not None:
                         yield payload, outcome
         finally:
@@ -145,32 +171,55 @@ class DaskExecutor:
                 )
             self._client = Client(self._cluster)
             self.description = f"Dask local cluster, {n} worker(s)"
+            self.slots = n
+            self.local = True
         else:
             try:
                 self._client = Client(address, timeout="20s")
             except OSError as exc:
                 raise ConfigError(f"cannot reach Dask scheduler at {address}: {exc}") from exc
             self.description = f"Dask scheduler {address}"
+            self.local = False
+            self.slots = self._remote_slots()
+
+    def _remote_slots(self) -> int:
+        """Threads of the scheduler's workers now (at least 1)."""
+        try:
+            return max(1, sum(self._client.nthreads().values()))
+        except Exception:  # noqa: BLE001 - no workers yet, or an old scheduler
+            return 1
 
     def run(self, payloads: Iterable[JobPayload]) -> Iterator[tuple[JobPayload, JobOutcome]]:
         from distributed import as_completed
 
-        items = list(payloads)
-        futures = {
+        source = iter(payloads)
+        futures: dict[Any, JobPayload] = {}
+        queue = as_completed()
+        slots = self.slots if self.local else self._remote_slots()
+
+        def submit() -> bool:
+            payload = next(source, None)
+            if payload is None:
+                return False
             # a fresh key per submission: a result cached under an old key is never reused
-            self._client.submit(execute_job, p, pure=False,
-                                key=f"vio-bench-job-{p.spec.job_id}-{uuid.uuid4().hex[:8]}"): p
-            for p in items
-        }
-        done_keys: set[str] = set()
+            fut = self._client.submit(
+                execute_job, payload, pure=False,
+                key=f"vio-bench-job-{payload.spec.job_id}-{uuid.uuid4().hex[:8]}")
+            futures[fut] = payload
+            queue.add(fut)
+            return True
+
         try:
-            for fut in as_completed(list(futures)):
-                done_keys.add(fut.key)
-                yield futures[fut], fut.result()
+            while len(futures) < slots and submit():
+                pass
+            while futures:
+                fut = next(queue)
+                payload = futures.pop(fut)
+                submit()
+                yield payload, _dask_outcome(fut, payload)
         finally:
-            left = [f for f in futures if f.key not in done_keys]
-            if left:
-                self._client.cancel(left)
+            if futures:
+                self._client.cancel(list(futures))
 
     def close(self) -> None:
         if self._cluster is not None:
@@ -179,6 +228,25 @@ class DaskExecutor:
             self._cluster.close()
         else:
             self._client.close()
+
+
+def _dask_outcome(fut: Any, payload: JobPayload) -> JobOutcome:
+    """The outcome of a finished Dask future; a task that Dask gave up on (its workers died,
+    or it could not run there) is a failed outcome with the reason."""
+    try:
+        return fut.result()
+    except Exception as exc:  # noqa: BLE001 - becomes the job's failed row
+        from distributed.scheduler import KilledWorker
+
+        if isinstance(exc, KilledWorker):
+            reason = ("Dask worker died while running the job, on every attempt Dask allows "
+                      f"(distributed.scheduler.allowed-failures): {exc}")
+        else:
+            reason = f"Dask could not run the job: {type(exc).__name__}: {exc}"
+        log.warning("%s: %s", payload.spec.label(), reason)
+        now = utc_now()
+        return JobOutcome(ChildResult(status="failed", reason=reason, failure_stage=RUN_STAGE),
+                          0.0, None, now, now, "", None)
 
 
 @contextmanager

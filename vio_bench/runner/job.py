@@ -6,7 +6,10 @@ that may hold threads, torch or GTSAM state) started with :mod:`subprocess` rath
 ``multiprocessing`` children. The child runs in a session of its own, so a time-out kills the
 estimator together with any processes it started; it watches its parent and exits if the parent
 dies, so a killed sweep leaves nothing running. Peak memory is the child's maximum resident
-set size from ``wait4`` (reported even when the child was killed).
+set size from ``wait4`` (reported even when the child was killed). While it waits, the parent
+watches the resident memory of the job's processes and kills the job when it is over the
+payload's ``max_memory_mb`` (:mod:`vio_bench.runner.memory`): the row fails with
+``out of memory: ...`` instead of the kernel killing the sweep.
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from vio_bench.runner.child import RUN_STAGE, ChildResult, JobPayload
+from vio_bench.runner.memory import POLL_S, RssWatch, default_max_memory_mb, format_mb
 from vio_bench.runner.store import utc_now
 
 log = logging.getLogger(__name__)
@@ -162,6 +166,34 @@ def _crash_reason(code: int | None, log_text: str) -> str:
     return f"{reason}; last output: {last}" if last else reason
 
 
+def memory_limit_mb(payload: JobPayload) -> float:
+    """The job's memory limit in MiB on this machine (``0``: none): the payload's, or for
+    ``None`` the default for this machine (:func:`~vio_bench.runner.memory.default_max_memory_mb`
+    with the payload's ``jobs_at_once``)."""
+    if payload.max_memory_mb is None:
+        return default_max_memory_mb(payload.jobs_at_once)
+    return max(0.0, float(payload.max_memory_mb))
+
+
+def _wait_watched(proc: subprocess.Popen[bytes], timeout_s: float,
+                  watch: RssWatch) -> tuple[bool, float | None]:
+    """Wait for the child to exit (without reaping it), at most ``timeout_s``, looking at its
+    memory every ``POLL_S``. Returns ``(timed_out, rss_mb)``; ``rss_mb`` is set when the job
+    went over its memory limit (the child is still running then)."""
+    if watch.limit_mb <= 0:
+        return not _wait_exit(proc, timeout_s), None
+    deadline = time.monotonic() + timeout_s
+    while True:
+        left = deadline - time.monotonic()
+        if left <= 0:
+            return True, None
+        if _wait_exit(proc, min(left, POLL_S)):
+            return False, None
+        rss = watch.over()
+        if rss is not None:
+            return False, rss
+
+
 def execute_job(
     payload: JobPayload,
     *,
@@ -177,9 +209,11 @@ def execute_job(
 
     Returns:
         The outcome; a time-out or a crashed child gives a failed result with the reason
-        (``"timeout after N s"``, ``"process crashed: SIGSEGV ..."``).
+        (``"timeout after N s"``, ``"process crashed: SIGSEGV ..."``), and a job over its
+        memory limit ``"out of memory: ..."``.
     """
     spec = payload.spec
+    limit_mb = memory_limit_mb(payload)
     work = Path(tempfile.mkdtemp(prefix="vio-bench-job-"))
     try:
         payload_path, result_path, log_path = (work / "payload.pkl", work / "result.pkl",
@@ -198,9 +232,13 @@ def execute_job(
         with _running_lock:
             _running.add(proc.pid)
         try:
-            timed_out = not _wait_exit(proc, spec.timeout_s)
+            timed_out, over_mb = _wait_watched(proc, spec.timeout_s,
+                                               RssWatch(proc.pid, limit_mb))
             if timed_out:
                 log.info("job %s: timeout after %g s, killing", spec.label(), spec.timeout_s)
+            if over_mb is not None:
+                log.info("job %s: %s resident, over the limit of %s, killing", spec.label(),
+                         format_mb(over_mb), format_mb(limit_mb))
             # before reaping, the group id cannot be reused: kill the child on time-out and
             # anything the estimator left running in its session either way
             _kill_group(proc.pid)
@@ -211,7 +249,12 @@ def execute_job(
         wall = time.perf_counter() - t0
         log_text = _tail(log_path)
         result: ChildResult | None = None
-        if result_path.exists():
+        if over_mb is not None:
+            result = ChildResult(
+                status="failed", failure_stage=RUN_STAGE,
+                reason=f"out of memory: the job's processes used {format_mb(over_mb)}, over "
+                       f"the limit of {format_mb(limit_mb)} (--max-memory)")
+        elif result_path.exists():
             try:
                 with open(result_path, "rb") as f:
                     result = pickle.load(f)

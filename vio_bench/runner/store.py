@@ -7,6 +7,12 @@ moment leaves a consistent file: a ``done`` row is never reverted or duplicated,
 only by a new result of the same job (:meth:`ResultsStore.record` with ``replace_done``, for a
 row made by another version of the estimator: :mod:`vio_bench.runner.fingerprint`).
 
+Jobs that concurrent sweepers share are claimed through leases kept in the same file
+(:mod:`vio_bench.runner.lease`); :meth:`ResultsStore.transaction` is the write transaction
+they use. A write that fails because the disk is full or the file cannot be written raises
+:class:`ResultsWriteError` and keeps nothing of that write. ``docs/store.md`` states what the
+store guarantees.
+
 Schema versions: 1 had no ``fingerprint``, ``data_fingerprint`` and ``failure_stage`` columns,
 2 no ``harness_fingerprint``; an older file gains them (empty) when this version opens it; its
 rows' estimator fingerprints read as their ``estimator_version``, their data and harness
@@ -101,6 +107,31 @@ ON CONFLICT (job_id) DO UPDATE SET
     attempts = jobs.attempts + 1
 WHERE jobs.status != 'done'
 """
+
+
+class ResultsWriteError(ConfigError):
+    """The results folder could not be written (the disk is full, an I/O error): nothing of
+    the failed write was kept, and the sweep stops; run it again once the cause is fixed."""
+
+
+# SQLite result codes (primary) of a write the file system refused
+_SQLITE_FULL, _SQLITE_IOERR, _SQLITE_CANTOPEN, _SQLITE_NOTADB = 13, 10, 14, 26
+
+
+def _store_error(path: Path, exc: sqlite3.Error) -> ConfigError:
+    """The error to raise for a failed SQLite call on the store at ``path``."""
+    code = (getattr(exc, "sqlite_errorcode", 0) or 0) & 0xFF
+    if code == _SQLITE_FULL:
+        return ResultsWriteError(
+            f"{path}: the disk holding the results store is full ({exc}); nothing of this "
+            "write was kept. Free space and run the same command again: finished jobs are kept")
+    if code == _SQLITE_IOERR:
+        return ResultsWriteError(f"{path}: cannot write the results store ({exc}); nothing of "
+                                 "this write was kept")
+    if code == _SQLITE_NOTADB:
+        return ConfigError(f"{path}: not an SQLite results store ({exc}); was the file "
+                           "replaced or damaged? Restore it, or use another --results folder")
+    return ConfigError(f"{path}: results store error: {exc}")
 
 
 def utc_now() -> str:
@@ -245,9 +276,23 @@ class ResultsStore:
             con.row_factory = sqlite3.Row
             yield con
         except sqlite3.DatabaseError as exc:
-            raise ConfigError(f"{self.path}: results store error: {exc}") from exc
+            raise _store_error(self.path, exc) from exc
         finally:
             con.close()
+
+    @contextmanager
+    def transaction(self) -> Iterator[sqlite3.Connection]:
+        """A write transaction (``BEGIN IMMEDIATE``: no other process writes until it ends);
+        committed when the block ends, rolled back if it raises."""
+        with self._connect() as con:
+            con.execute("BEGIN IMMEDIATE")
+            try:
+                yield con
+                con.execute("COMMIT")
+            except BaseException:
+                if con.in_transaction:
+                    con.execute("ROLLBACK")
+                raise
 
     # runs ---------------------------------------------------------------------------------
     def begin_run(self, run_id: str, config: Mapping[str, Any]) -> None:
@@ -276,6 +321,18 @@ class ResultsStore:
         with self._connect() as con:
             rows = con.execute("SELECT job_id, status FROM jobs").fetchall()
         out = {r["job_id"]: r["status"] for r in rows}
+        if job_ids is not None:
+            wanted = set(job_ids)
+            out = {k: v for k, v in out.items() if k in wanted}
+        return out
+
+    def snapshot(self, job_ids: Iterable[str] | None = None) -> dict[str, tuple[str, str | None]]:
+        """``{job_id: (status, finished_at)}`` of the stored jobs (restricted to ``job_ids`` if
+        given), read at one instant: a sweeper compares a row's ``finished_at`` with it later
+        to tell whether another sweeper has finished the job since."""
+        with self._connect() as con:
+            rows = con.execute("SELECT job_id, status, finished_at FROM jobs").fetchall()
+        out = {r["job_id"]: (r["status"], r["finished_at"]) for r in rows}
         if job_ids is not None:
             wanted = set(job_ids)
             out = {k: v for k, v in out.items() if k in wanted}
@@ -319,21 +376,8 @@ class ResultsStore:
         """:meth:`mark_started` for many jobs in one transaction; returns how many are now
         ``started``."""
         when = started_at or utc_now()
-        n = 0
-        with self._connect() as con:
-            con.execute("BEGIN IMMEDIATE")
-            try:
-                for spec in specs:
-                    cur = con.execute(_MARK_STARTED, (
-                        spec.job_id, run_id, spec.to_json(), spec.dataset, spec.sequence,
-                        spec.estimator, canonical_json(spec.params_dict()), spec.perturbation,
-                        spec.seed, when))
-                    n += cur.rowcount
-                con.execute("COMMIT")
-            except BaseException:
-                con.execute("ROLLBACK")
-                raise
-        return n
+        with self.transaction() as con:
+            return sum(mark_started_in(con, spec, run_id, when) for spec in specs)
 
     def record(self, row: ResultRow, *, replace_done: bool = False) -> None:
         """Write a finished job (upsert by job id; never duplicates).
@@ -439,6 +483,15 @@ class ResultsStore:
             return int(
                 con.execute("SELECT COUNT(*) FROM jobs WHERE status = ?", (status,)).fetchone()[0]
             )
+
+
+def mark_started_in(con: sqlite3.Connection, spec: JobSpec, run_id: str, when: str) -> int:
+    """Insert or reset the job's row to ``started`` inside the open transaction of ``con``
+    (a ``done`` row is left as it is); returns 1 if the row is now ``started``, else 0."""
+    cur = con.execute(_MARK_STARTED, (
+        spec.job_id, run_id, spec.to_json(), spec.dataset, spec.sequence, spec.estimator,
+        canonical_json(spec.params_dict()), spec.perturbation, spec.seed, when))
+    return cur.rowcount
 
 
 def _number(v: Any) -> float | None:
