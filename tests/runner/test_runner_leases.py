@@ -77,7 +77,7 @@ def test_jobs_a_live_sweeper_holds_are_left_to_it_and_reported(tmp_path):
     summary = run_sweep(**_args(res, marks))
     assert (summary.n_done, summary.n_failed, summary.n_skipped) == (2, 0, 0)
     assert (summary.n_elsewhere, summary.n_elsewhere_running) == (2, 2)
-    assert summary.elsewhere_holders == [f"run other-run (host other-host, pid {os.getpid()})"]
+    assert summary.elsewhere_holders == [f"run other-run on host other-host, pid {os.getpid()}"]
     assert sorted(_ran(marks)) == ["seed=2", "seed=3"]  # the held jobs did not run here
     rows = {r["job_id"]: r for r in store.rows()}
     assert {rows[s.job_id]["status"] for s in grid[:2]} == {"started"}  # still the other's
@@ -242,5 +242,5 @@ def test_vio_bench_run_says_how_many_jobs_it_left_to_another_sweeper(tmp_path):
     assert out.returncode == 0, out.stderr
     assert ("4 job(s): 2 done, 0 failed, 0 already in the store, 2 left to another sweeper"
             in out.stdout)
-    assert (f"2 of them still running there (run other-run (host other-host, pid "
-            f"{os.getpid()})): their rows are written when it finishes them") in out.stdout
+    assert (f"2 of them still running there (run other-run on host other-host, pid "
+            f"{os.getpid()}): their rows are written when it finishes them") in out.stdout

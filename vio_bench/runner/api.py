@@ -348,6 +348,7 @@ def run_sweep(
     n_done = n_failed = n_input_failed = 0
     failures: list[tuple[str, str]] = []
     elsewhere = Elsewhere()
+    n_found = 0  # jobs found finished by another sweeper, so far
     limit_mb = max_memory_mb
     # (the workers of a remote cluster have their own disks)
     if todo and frame_cache and not executor.startswith("dask://"):
@@ -381,9 +382,11 @@ def run_sweep(
                                     payload.spec, row.status, row.reason, row.wall_time_s))
 
         def _accounted() -> int:
-            return n_done + n_failed + len(elsewhere.finished)
+            return n_done + n_failed + n_found
 
         def on_elsewhere(spec: JobSpec) -> None:
+            nonlocal n_found
+            n_found += 1
             log.info("finished by another sweeper: %s", spec.label())
             if progress:
                 progress(SweepEvent("elsewhere", len(todo), _accounted(), n_skipped, spec))
@@ -411,7 +414,7 @@ def run_sweep(
     elif progress:
         progress(SweepEvent("plan", 0, skipped=n_skipped))
     if elsewhere.running:
-        log.warning("%d job(s) left to another sweeper that still runs them: %s",
+        log.info("%d job(s) left to another sweeper that still runs them: %s",
                     len(elsewhere.running), "; ".join(elsewhere.holders()))
     summary = SweepSummary(run_id, store.path, len(grid), n_skipped, n_done, n_failed,
                            failures, [j.job_id for j in grid], len(stale), n_input_failed,

@@ -141,7 +141,7 @@ class Owner:
         return cls(run_id, socket.gethostname(), machine_id(), pid, process_started(pid))
 
     def describe(self) -> str:
-        return f"run {self.run_id} (host {self.host}, pid {self.pid})"
+        return f"run {self.run_id} on host {self.host}, pid {self.pid}"
 
 
 def lease_owner(row: Any) -> Owner:
