@@ -21,6 +21,6 @@ def lines() -> list[str]:
     """One line per kind of fault: how many were injected, then each outcome's count."""
     out = []
     for fault, outcomes in sorted(_TALLY.items()):
-        parts = ", ".join(f"{n} {what}" for what, n in sorted(outcomes.items()))
-        out.append(f"{fault}: {sum(outcomes.values())} injected ({parts})")
+        parts = "; ".join(f"{n} x {what}" for what, n in sorted(outcomes.items()))
+        out.append(f"{fault}: {sum(outcomes.values())} injected -> {parts}")
     return out
