@@ -383,13 +383,22 @@ class WorkerKiller(NoisyTruth):
 
     def run(self, seq: Sequence, params: dict[str, Any]) -> Estimate:
         folder = Path(params["marker_dir"])
-        tag = f"kill-{seq.id.replace('/', '_')}-{params['seed']}"
+        tag = f"{self.name}-{seq.id.replace('/', '_')}-{params['seed']}"
         if len(list(folder.glob(f"{tag}-*.kill"))) < params["kills"]:
             Path(folder, f"{tag}-{uuid.uuid4().hex}.kill").write_text("")
             os.kill(os.getppid(), signal.SIGKILL)
             time.sleep(60)  # the job process exits once it sees its parent gone
             raise AssertionError("unreachable")
         return super().run(seq, params)
+
+
+class WorkerKillerAlways(WorkerKiller):
+    """:class:`WorkerKiller` that kills every worker that runs its job."""
+
+    name = "worker-killer-always"
+
+    def default_params(self) -> dict[str, Any]:
+        return {**super().default_params(), "kills": 1000}
 
 
 class Hog(Unseeded):
@@ -451,7 +460,8 @@ class FrameSkipper(Unseeded):
         return super().run(seq, params)
 
 
-FAULTS = (PixelSum, WorkerKiller, Hog, NoMemory, FrameVanisher, FrameSkipper)
+FAULTS = (PixelSum, WorkerKiller, WorkerKillerAlways, Hog, NoMemory, FrameVanisher,
+          FrameSkipper)
 
 ALL = (NoisyTruth, Slow, Unseeded, FrameReader, Raiser, Buggy, Hang, NanPoses, Diverge,
        FloorDrift, Segfault, OomKilled, Exits)

@@ -245,7 +245,9 @@ class ResultsStore:
                     f"{self.path}: results store has schema version {version}, "
                     f"this vio-bench reads versions 1 to {SCHEMA_VERSION}"
                 )
-            con.execute("PRAGMA journal_mode=WAL")
+            # nothing is written to a store that is up to date: it opens on a full disk
+            if con.execute("PRAGMA journal_mode").fetchone()[0].lower() != "wal":
+                con.execute("PRAGMA journal_mode=WAL")
             con.executescript(_SCHEMA)
             columns = {r["name"] for r in con.execute("PRAGMA table_info(jobs)")}
             for column in ("fingerprint", "data_fingerprint", "failure_stage",  # version 1
@@ -256,7 +258,8 @@ class ResultsStore:
                     except sqlite3.OperationalError as exc:  # another process was first
                         if "duplicate column" not in str(exc):
                             raise
-            con.execute(f"PRAGMA user_version={SCHEMA_VERSION}")
+            if version != SCHEMA_VERSION:
+                con.execute(f"PRAGMA user_version={SCHEMA_VERSION}")
 
     @property
     def folder(self) -> Path:

@@ -77,10 +77,16 @@ def run_claimed(
     looked_again = False
     while pending:
         held: list[JobSpec] = []
-        for payload, outcome in executor.run(
-                _claims(pending, leases, seen, make_payload, held, result, on_elsewhere)):
-            on_outcome(payload, outcome)
-            leases.release(payload.spec.job_id)
+        runs = executor.run(_claims(pending, leases, seen, make_payload, held, result,
+                                    on_elsewhere))
+        try:
+            for payload, outcome in runs:
+                on_outcome(payload, outcome)
+                leases.release(payload.spec.job_id)
+        finally:  # on an error, the jobs still running are stopped now, not when collected
+            close = getattr(runs, "close", None)
+            if close is not None:
+                close()
         pending = held
         if not pending:
             break
