@@ -20,7 +20,8 @@ it stops (also on Ctrl-C or an error). A lease is taken over
   the expiry.
 
 The leases live in their own table of the results store, ``leases``, created by the first
-sweeper that uses them; readers of the rows never need it.
+sweeper that uses them; readers of the rows never need it. A sweeper deletes the leases of
+gone owners when it starts.
 """
 
 from __future__ import annotations
@@ -201,6 +202,16 @@ class Leases:
         self._lock = threading.Lock()
         with store.transaction() as con:
             con.execute(_SCHEMA)
+            self._prune(con)
+
+    def _prune(self, con: Any) -> None:
+        """Delete the leases whose owners are gone (a sweeper killed after it wrote a row and
+        before it released the lease leaves one that nobody would claim again)."""
+        now = time.time()
+        gone = [lease["job_id"] for lease in con.execute("SELECT * FROM leases")
+                if owner_gone(lease_owner(lease), float(lease["heartbeat"]), self.owner, now,
+                              self.policy.expiry_s) is not None]
+        con.executemany("DELETE FROM leases WHERE job_id = ?", [(j,) for j in gone])
 
     @property
     def held(self) -> set[str]:
