@@ -32,13 +32,7 @@ from pathlib import Path
 from typing import Any
 
 from vio_bench.core.errors import ConfigError
-from vio_bench.runner.child import (
-    DIVERGENCE_FLOOR_M,
-    DIVERGENCE_FRACTION,
-    INPUT_STAGE,
-    JobPayload,
-)
-from vio_bench.runner.executors import make_executor
+from vio_bench.runner.child import DIVERGENCE_FLOOR_M, DIVERGENCE_FRACTION, JobPayload
 from vio_bench.runner.fingerprint import current_fingerprints, harness_fingerprint, stale_jobs
 from vio_bench.runner.grid import (
     DEFAULT_TIMEOUT_S,
@@ -48,12 +42,11 @@ from vio_bench.runner.grid import (
     seed_list,
 )
 from vio_bench.runner.job import JobOutcome
-from vio_bench.runner.lease import Heartbeat, LeasePolicy, Leases, Owner
-from vio_bench.runner.memory import default_max_memory_mb
+from vio_bench.runner.lease import LeasePolicy
 from vio_bench.runner.params import effective_params, resolve_params
 from vio_bench.runner.reevaluate import metrics_only_change, reevaluate
 from vio_bench.runner.store import DONE, FAILED, ResultRow, ResultsStore, ResultsWriteError
-from vio_bench.runner.sweeper import Elsewhere, run_claimed
+from vio_bench.runner.sweeper import SweepEvent, run_todo
 
 log = logging.getLogger(__name__)
 
@@ -61,40 +54,6 @@ DEFAULT_DATASET = "synthetic:euroc-like"
 DEFAULT_RESULTS = Path("vio-bench-results")
 TRAJECTORY_DIR = "trajectories"
 LOG_DIR = "logs"
-
-
-@dataclass(frozen=True)
-class SweepEvent:
-    """A progress report from :func:`run_sweep`.
-
-    Attributes:
-        kind: ``"plan"`` (once, before running), ``"finished"`` (per job run),
-            ``"elsewhere"`` (per job found finished by another sweeper), ``"waiting"`` (before
-            each wait for the jobs other sweepers hold; ``reason`` names them).
-        total: jobs to run in this invocation.
-        finished: jobs finished so far (here or, found so, by another sweeper).
-        skipped: jobs skipped because the store has them.
-        spec: the job (``"finished"`` only).
-        status: ``"done"``/``"failed"`` (``"finished"`` only).
-        reason: failure reason.
-        wall_time_s: job wall time, s.
-        executor: executor description (``"plan"`` only).
-        stale: jobs to run because their stored row was made by another version of the
-            estimator (``"plan"`` only; counted in ``total``).
-        held: jobs another live sweeper holds (``"waiting"`` only).
-    """
-
-    kind: str
-    total: int
-    finished: int = 0
-    skipped: int = 0
-    spec: JobSpec | None = None
-    status: str = ""
-    reason: str = ""
-    wall_time_s: float | None = None
-    executor: str = ""
-    stale: int = 0
-    held: int = 0
 
 
 @dataclass(frozen=True)
@@ -345,95 +304,34 @@ def run_sweep(
     log.info("run %s: %d job(s), %d to run, %d already in %s",
              run_id, len(grid), len(todo), n_skipped, store.path)
 
-    n_done = n_failed = n_input_failed = 0
-    failures: list[tuple[str, str]] = []
-    elsewhere = Elsewhere()
-    n_found = 0  # jobs found finished by another sweeper, so far
-    limit_mb = max_memory_mb
     # (the workers of a remote cluster have their own disks)
     if todo and frame_cache and not executor.startswith("dask://"):
         readers = _image_readers({j.estimator for j in todo}, estimator_registry)
         prepare_sequences(dataset, [j for j in todo if j.estimator in readers],
                           dataset_registry)
-    if todo:
-        ex = make_executor(executor, jobs, store.folder / "dask-scratch")
-        leases = Leases(store, Owner.this_process(run_id), lease_policy)
-        jobs_at_once = ex.slots if ex.local else None
-        if limit_mb is None and ex.local:
-            limit_mb = default_max_memory_mb(jobs_at_once)
 
-        def make_payload(spec: JobSpec) -> JobPayload:
-            return JobPayload(spec, estimator_registry, dataset_registry, divergence_fraction,
-                              divergence_floor_m, limit_mb, jobs_at_once)
+    def make_payload(spec: JobSpec, max_mb: float | None, at_once: int | None) -> JobPayload:
+        return JobPayload(spec, estimator_registry, dataset_registry, divergence_fraction,
+                          divergence_floor_m, max_mb, at_once)
 
-        def on_outcome(payload: JobPayload, outcome: JobOutcome) -> None:
-            nonlocal n_done, n_failed, n_input_failed
-            row = _store_outcome(store, payload.spec, outcome, run_id, git_rev,
-                                 replace_done=payload.spec.job_id in stale)
-            if row.status == DONE:
-                n_done += 1
-            else:
-                n_failed += 1
-                n_input_failed += row.failure_stage == INPUT_STAGE
-                failures.append((payload.spec.label(), row.reason))
-                log.info("failed: %s: %s", payload.spec.label(), row.reason)
-            if progress:
-                progress(SweepEvent("finished", len(todo), _accounted(), n_skipped,
-                                    payload.spec, row.status, row.reason, row.wall_time_s))
+    def record(spec: JobSpec, outcome: JobOutcome) -> ResultRow:
+        return _store_outcome(store, spec, outcome, run_id, git_rev,
+                              replace_done=spec.job_id in stale)
 
-        def _accounted() -> int:
-            return n_done + n_failed + n_found
-
-        def on_elsewhere(spec: JobSpec) -> None:
-            nonlocal n_found
-            n_found += 1
-            log.info("finished by another sweeper: %s", spec.label())
-            if progress:
-                progress(SweepEvent("elsewhere", len(todo), _accounted(), n_skipped, spec))
-
-        def on_wait(state: Elsewhere) -> None:
-            if progress:
-                progress(SweepEvent("waiting", len(todo), _accounted(), n_skipped,
-                                    reason="; ".join(state.holders()),
-                                    held=len(state.running)))
-
-        try:
-            if progress:
-                progress(SweepEvent("plan", len(todo), skipped=n_skipped, stale=len(stale),
-                                    executor=ex.description))
-            with Heartbeat(leases):
-                elsewhere = run_claimed(
-                    todo, executor=ex, leases=leases, seen=seen, make_payload=make_payload,
-                    on_outcome=on_outcome, on_elsewhere=on_elsewhere, on_wait=on_wait,
-                    wait=wait)
-        finally:
-            try:
-                ex.close()
-            finally:
-                _release(leases)
-    elif progress:
-        progress(SweepEvent("plan", 0, skipped=n_skipped))
-    if elsewhere.running:
-        log.info("%d job(s) left to another sweeper that still runs them: %s",
-                    len(elsewhere.running), "; ".join(elsewhere.holders()))
-    summary = SweepSummary(run_id, store.path, len(grid), n_skipped, n_done, n_failed,
-                           failures, [j.job_id for j in grid], len(stale), n_input_failed,
-                           n_reevaluated, len(elsewhere), len(elsewhere.running),
-                           elsewhere.holders(), limit_mb)
-    store.end_run(run_id, {"n_done": n_done, "n_failed": n_failed, "n_skipped": n_skipped,
-                           "n_elsewhere": len(elsewhere),
+    tally = run_todo(todo, store=store, run_id=run_id, executor=executor, jobs=jobs,
+                     seen=seen, make_payload=make_payload, record=record,
+                     max_memory_mb=max_memory_mb, wait=wait, lease_policy=lease_policy,
+                     progress=progress, skipped=n_skipped, stale=len(stale))
+    elsewhere = tally.elsewhere
+    summary = SweepSummary(run_id, store.path, len(grid), n_skipped, tally.n_done,
+                           tally.n_failed, tally.failures, [j.job_id for j in grid], len(stale),
+                           tally.n_input_failed, n_reevaluated, len(elsewhere),
+                           len(elsewhere.running), elsewhere.holders(), tally.max_memory_mb)
+    store.end_run(run_id, {"n_done": tally.n_done, "n_failed": tally.n_failed,
+                           "n_skipped": n_skipped, "n_elsewhere": len(elsewhere),
                            "n_elsewhere_running": len(elsewhere.running),
-                           "max_memory_mb": limit_mb})
+                           "max_memory_mb": tally.max_memory_mb})
     return summary
-
-
-def _release(leases: Leases) -> None:
-    """Give up every lease of the sweep; a store that cannot be written any more (the error
-    that stopped the sweep) is only logged: its leases expire or die with this process."""
-    try:
-        leases.release_all()
-    except ConfigError as exc:
-        log.warning("could not release this sweep's job leases: %s", exc)
 
 
 def _image_readers(names: set[str], estimator_registry: Any = None) -> set[str]:
