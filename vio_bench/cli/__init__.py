@@ -60,7 +60,8 @@ EXIT_CODES_HELP = (
     "results.\n\n"
     f"{EXIT_INPUT_FAILED}: run: some job's input failed (fix it and run again). data check: "
     "the folder has errors.\n\n"
-    f"{EXIT_BAD_INPUT}: bad usage or bad input; the message says what is wrong.\n\n"
+    f"{EXIT_BAD_INPUT}: bad usage or bad input; the message says what is wrong. run: also "
+    "when the results folder cannot be written (a full disk).\n\n"
     f"{EXIT_INTERRUPTED}: interrupted (Ctrl-C). A run resumes when started again."
 )
 
