@@ -60,6 +60,17 @@ def test_run_exits_2_on_bad_input(monkeypatch, tmp_path):
     assert result.output.strip() == "error: unknown estimator 'x'"
 
 
+def test_run_exits_2_when_the_results_cannot_be_written(monkeypatch, tmp_path):
+    from vio_bench.runner.store import ResultsWriteError
+
+    fake_sweep(monkeypatch, error=ResultsWriteError("res/results.sqlite: the disk holding the "
+                                                    "results store is full"))
+    result = runner.invoke(cli.app, ["run", "--results", str(tmp_path)])
+    assert result.exit_code == 2
+    assert result.output.strip() == ("error: res/results.sqlite: the disk holding the results "
+                                     "store is full")
+
+
 def test_run_exits_130_when_interrupted_and_says_how_to_resume(monkeypatch, tmp_path):
     fake_sweep(monkeypatch, error=KeyboardInterrupt())
     result = runner.invoke(cli.app, ["run", "--results", str(tmp_path)])

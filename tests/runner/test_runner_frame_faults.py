@@ -49,6 +49,8 @@ def test_a_corrupt_png_is_an_input_failure_exit_1_naming_the_file(tmp_path, euro
     assert broken.returncode == 1, broken.stderr
     assert "2 job(s): 1 done, 1 failed, 0 already in the store" in broken.stdout
     assert "1 job(s) did not run: their input failed" in broken.stderr
+    # the progress line names the file (wrapped to the terminal's width)
+    assert "".join(f"{frame}: cannot decode".split()) in "".join(broken.stderr.split())
     rows = {r["estimator"]: r for r in ResultsStore(res).rows()}
     row = rows["pixel-sum"]
     assert (row["status"], row["failure_stage"]) == ("failed", "input")

@@ -81,7 +81,9 @@ def test_jobs_a_live_sweeper_holds_are_left_to_it_and_reported(tmp_path):
     assert sorted(_ran(marks)) == ["seed=2", "seed=3"]  # the held jobs did not run here
     rows = {r["job_id"]: r for r in store.rows()}
     assert {rows[s.job_id]["status"] for s in grid[:2]} == {"started"}  # still the other's
-    assert other.held == {s.job_id for s in grid[:2]}  # this sweep released only its own
+    with store.transaction() as con:  # this sweep released only its own leases
+        owners = con.execute("SELECT job_id, owner FROM leases").fetchall()
+    assert sorted(tuple(r) for r in owners) == sorted((s.job_id, "other-run") for s in grid[:2])
 
     # the other sweeper finishes one job and gives up the other (interrupted)
     store.record(ResultRow(grid[0], "done", metrics={"ate_posyaw": 0.1}, run_id="other-run",
