@@ -66,7 +66,8 @@ def _set_heartbeat(store, job_id, when):
         con.execute("UPDATE leases SET heartbeat = ? WHERE job_id = ?", (when, job_id))
 
 
-def test_jobs_a_live_sweeper_holds_are_left_to_it_and_reported(tmp_path):
+@pytest.mark.parametrize("executor", ["local", "dask"])
+def test_jobs_a_live_sweeper_holds_are_left_to_it_and_reported(tmp_path, executor):
     res, marks = tmp_path / "res", tmp_path / "marks"
     marks.mkdir()
     store = ResultsStore(res)
@@ -74,7 +75,7 @@ def test_jobs_a_live_sweeper_holds_are_left_to_it_and_reported(tmp_path):
     other = _other(store)
     assert [other.claim(spec, None).state for spec in grid[:2]] == [CLAIMED, CLAIMED]
 
-    summary = run_sweep(**_args(res, marks))
+    summary = run_sweep(**_args(res, marks, executor=executor))
     assert (summary.n_done, summary.n_failed, summary.n_skipped) == (2, 0, 0)
     assert (summary.n_elsewhere, summary.n_elsewhere_running) == (2, 2)
     assert summary.elsewhere_holders == [f"run other-run on host other-host, pid {os.getpid()}"]
