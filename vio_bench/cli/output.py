@@ -17,6 +17,7 @@ class ProgressPrinter:
         self.console = Console(stderr=True)
         self._progress: Any = None
         self._task: Any = None
+        self._waiting_for = 0
 
     def __call__(self, event: Any) -> None:
         from rich.progress import (
@@ -42,10 +43,12 @@ class ProgressPrinter:
                 self._progress.start()
                 self._task = self._progress.add_task("jobs", total=event.total)
             return
-        if event.kind == "waiting":
-            target = self._progress.console if self._progress else self.console
-            target.print(f"waiting for {event.held} job(s) that another sweeper runs "
-                         f"({event.reason})", markup=False, highlight=False)
+        if event.kind == "waiting":  # once, and again when the count changes
+            if event.held != self._waiting_for:
+                self._waiting_for = event.held
+                target = self._progress.console if self._progress else self.console
+                target.print(f"waiting for {event.held} job(s) that another sweeper runs "
+                             f"({event.reason})", markup=False, highlight=False)
             return
         if event.kind == "elsewhere":
             if self._progress is not None:

@@ -261,7 +261,8 @@ def run_sweep(
         estimator_registry=estimator_registry, dataset_registry=dataset_registry,
     )
     store = ResultsStore(results)
-    # one read: a row finished after it was planned by another sweeper is told by finished_at
+    # status and finished_at in one read: a row that another sweeper finishes after this
+    # plan has another finished_at when this sweep comes to claim it
     snapshot = store.snapshot(j.job_id for j in grid)
     stored = {k: status for k, (status, _) in snapshot.items()}
     seen = {k: at for k, (status, at) in snapshot.items() if status in (DONE, FAILED)}
@@ -458,6 +459,7 @@ def _store_outcome(
 
 
 def _write_error(path: Path, spec: JobSpec, exc: OSError) -> ResultsWriteError:
+    """The error that stops a sweep whose results file ``path`` could not be written."""
     import errno
 
     full = exc.errno in (errno.ENOSPC, errno.EDQUOT)
