@@ -169,17 +169,22 @@ def test_wait_waits_for_the_other_sweeper(tmp_path, finish):
     other = _other(store)
     assert other.claim(grid[0], None).state == CLAIMED
     events = []
+    waiting = threading.Event()
 
-    def other_sweeper():  # runs its job until this sweep has done all the others
-        while store.count("done") < N_SEEDS - 1:
-            time.sleep(0.02)
+    def progress(event):
+        events.append(event)
+        if event.kind == "waiting":
+            waiting.set()
+
+    def other_sweeper():  # runs its job until this sweep waits for it
+        assert waiting.wait(60)
         if finish:
             store.record(ResultRow(grid[0], "done", run_id="other-run", finished_at=utc_now()))
         other.release(grid[0].job_id)
 
     thread = threading.Thread(target=other_sweeper, daemon=True)
     thread.start()
-    summary = run_sweep(**_args(res, marks, wait=True), progress=events.append)
+    summary = run_sweep(**_args(res, marks, wait=True), progress=progress)
     thread.join(30)
     assert any(e.kind == "waiting" and e.held == 1 and "other-run" in e.reason
                for e in events)
