@@ -11,6 +11,14 @@ trajectory as a TUM file (``RESULTS/trajectories/<job_id>.tum``, with its pose c
 in ``<job_id>.cov.npz`` when the estimate has them) and the job's output
 (``RESULTS/logs/<job_id>.log``). Registries can be injected, so tests and other programs can
 run their own plugins without installing entry points.
+
+Several sweeps may share a store: each job is claimed just before it runs
+(:mod:`vio_bench.runner.lease`, :mod:`vio_bench.runner.sweeper`), so no job runs twice, and a
+job another live sweeper holds is left to it (or waited for). A job is killed when its
+processes use more memory than ``max_memory_mb`` (:mod:`vio_bench.runner.memory`). A
+trajectory is written to a temporary file and renamed into place before its row is written;
+a write the disk refuses stops the sweep with :class:`~vio_bench.runner.store.ResultsWriteError`
+and leaves the job to be run again.
 """
 
 from __future__ import annotations
@@ -25,13 +33,7 @@ from pathlib import Path
 from typing import Any
 
 from vio_bench.core.errors import ConfigError
-from vio_bench.runner.child import (
-    DIVERGENCE_FLOOR_M,
-    DIVERGENCE_FRACTION,
-    INPUT_STAGE,
-    JobPayload,
-)
-from vio_bench.runner.executors import make_executor
+from vio_bench.runner.child import DIVERGENCE_FLOOR_M, DIVERGENCE_FRACTION, JobPayload
 from vio_bench.runner.fingerprint import current_fingerprints, harness_fingerprint, stale_jobs
 from vio_bench.runner.grid import (
     DEFAULT_TIMEOUT_S,
@@ -41,9 +43,11 @@ from vio_bench.runner.grid import (
     seed_list,
 )
 from vio_bench.runner.job import JobOutcome
+from vio_bench.runner.lease import LeasePolicy
 from vio_bench.runner.params import effective_params, resolve_params
 from vio_bench.runner.reevaluate import metrics_only_change, reevaluate
-from vio_bench.runner.store import DONE, FAILED, ResultRow, ResultsStore
+from vio_bench.runner.store import DONE, FAILED, ResultRow, ResultsStore, ResultsWriteError
+from vio_bench.runner.sweeper import SweepEvent, run_todo
 
 log = logging.getLogger(__name__)
 
@@ -51,36 +55,6 @@ DEFAULT_DATASET = "synthetic:euroc-like"
 DEFAULT_RESULTS = Path("vio-bench-results")
 TRAJECTORY_DIR = "trajectories"
 LOG_DIR = "logs"
-
-
-@dataclass(frozen=True)
-class SweepEvent:
-    """A progress report from :func:`run_sweep`.
-
-    Attributes:
-        kind: ``"plan"`` (once, before running), ``"finished"`` (per job run).
-        total: jobs to run in this invocation.
-        finished: jobs finished so far.
-        skipped: jobs skipped because the store has them.
-        spec: the job (``"finished"`` only).
-        status: ``"done"``/``"failed"`` (``"finished"`` only).
-        reason: failure reason.
-        wall_time_s: job wall time, s.
-        executor: executor description (``"plan"`` only).
-        stale: jobs to run because their stored row was made by another version of the
-            estimator (``"plan"`` only; counted in ``total``).
-    """
-
-    kind: str
-    total: int
-    finished: int = 0
-    skipped: int = 0
-    spec: JobSpec | None = None
-    status: str = ""
-    reason: str = ""
-    wall_time_s: float | None = None
-    executor: str = ""
-    stale: int = 0
 
 
 @dataclass(frozen=True)
@@ -104,6 +78,14 @@ class SweepSummary:
         n_reevaluated: stored rows, stale only because the metric code changed, that were
             evaluated again from their trajectories instead of run (counted in ``n_skipped``;
             :mod:`vio_bench.runner.reevaluate`).
+        n_elsewhere: jobs to run that another sweeper on the same store ran instead (it
+            finished them while this sweep ran, or still held them when it ended); not
+            counted as done or failed here.
+        n_elsewhere_running: of ``n_elsewhere``, the jobs another sweeper still held when this
+            sweep ended (their rows come when it finishes them).
+        elsewhere_holders: the sweepers that held those, described.
+        max_memory_mb: the per-job memory limit applied, MiB (``0``: none; ``None``: each
+            remote worker's own default).
     """
 
     run_id: str
@@ -117,6 +99,10 @@ class SweepSummary:
     n_stale: int = 0
     n_input_failed: int = 0
     n_reevaluated: int = 0
+    n_elsewhere: int = 0
+    n_elsewhere_running: int = 0
+    elsewhere_holders: list[str] = field(default_factory=list)
+    max_memory_mb: float | None = None
 
 
 def git_revision(path: Path | None = None) -> str | None:
@@ -215,6 +201,9 @@ def run_sweep(
     divergence_fraction: float = DIVERGENCE_FRACTION,
     divergence_floor_m: float = DIVERGENCE_FLOOR_M,
     frame_cache: bool = True,
+    max_memory_mb: float | None = None,
+    wait: bool = False,
+    lease_policy: LeasePolicy | None = None,
     estimator_registry: Any = None,
     dataset_registry: Any = None,
     progress: Callable[[SweepEvent], None] | None = None,
@@ -243,6 +232,14 @@ def run_sweep(
         frame_cache: before running, let the dataset prepare every sequence that two or more
             jobs will read (:func:`prepare_sequences`; the simulator renders its frames once
             into the on-disk cache); not with a remote ``dask://`` scheduler.
+        max_memory_mb: per-job limit on the resident memory of the job's processes, MiB; a
+            job over it is killed and fails with ``out of memory: ...``. ``None``: 90 % of the
+            machine's memory divided by the jobs at once (on a remote scheduler, each worker
+            machine's memory divided by its cores); ``0``: no limit.
+        wait: wait for the jobs that another live sweeper on the same store holds, instead
+            of leaving them to it (they are reported in ``n_elsewhere_running``).
+        lease_policy: heartbeat, expiry and polling of the job leases (default
+            :class:`~vio_bench.runner.lease.LeasePolicy`).
         estimator_registry, dataset_registry: registries to use instead of the installed
             plugins; their factories must be importable module-level callables.
         progress: called with a :class:`SweepEvent` before running and after each job.
@@ -252,16 +249,24 @@ def run_sweep(
 
     Raises:
         ConfigError, PerturbSpecError, PluginError: for bad arguments, before anything runs.
+        ResultsWriteError: the results disk is full or cannot be written; the jobs whose
+            results were not written are run again by the next sweep.
     """
     if not (divergence_fraction >= 0 and divergence_floor_m >= 0):
         raise ConfigError("divergence thresholds must be non-negative")
+    if max_memory_mb is not None and not max_memory_mb >= 0:
+        raise ConfigError(f"max_memory_mb must be >= 0 (0: no limit), got {max_memory_mb}")
     grid = plan_sweep(
         dataset=dataset, sequences=sequences, estimators=estimators, perturb=perturb,
         sweeps=sweeps, seeds=seeds, params=params, timeout_s=timeout_s,
         estimator_registry=estimator_registry, dataset_registry=dataset_registry,
     )
     store = ResultsStore(results)
-    stored = store.statuses(j.job_id for j in grid)
+    # status and finished_at in one read: a row that another sweeper finishes after this
+    # plan has another finished_at when this sweep comes to claim it
+    snapshot = store.snapshot(j.job_id for j in grid)
+    stored = {k: status for k, (status, _) in snapshot.items()}
+    seen = {k: at for k, (status, at) in snapshot.items() if status in (DONE, FAILED)}
     skip = {DONE} | (set() if rerun_failed else {FAILED})
     stale: set[str] = set()
     n_reevaluated = 0
@@ -301,43 +306,33 @@ def run_sweep(
     log.info("run %s: %d job(s), %d to run, %d already in %s",
              run_id, len(grid), len(todo), n_skipped, store.path)
 
-    n_done = n_failed = n_input_failed = 0
-    failures: list[tuple[str, str]] = []
     # (the workers of a remote cluster have their own disks)
     if todo and frame_cache and not executor.startswith("dask://"):
         readers = _image_readers({j.estimator for j in todo}, estimator_registry)
         prepare_sequences(dataset, [j for j in todo if j.estimator in readers],
                           dataset_registry)
-    if todo:
-        ex = make_executor(executor, jobs, store.folder / "dask-scratch")
-        try:
-            if progress:
-                progress(SweepEvent("plan", len(todo), skipped=n_skipped, stale=len(stale),
-                                    executor=ex.description))
-            store.mark_started_many(todo, run_id)
-            payloads = [JobPayload(spec, estimator_registry, dataset_registry,
-                                   divergence_fraction, divergence_floor_m) for spec in todo]
-            for payload, outcome in ex.run(payloads):
-                row = _store_outcome(store, payload.spec, outcome, run_id, git_rev,
-                                     replace_done=payload.spec.job_id in stale)
-                if row.status == DONE:
-                    n_done += 1
-                else:
-                    n_failed += 1
-                    n_input_failed += row.failure_stage == INPUT_STAGE
-                    failures.append((payload.spec.label(), row.reason))
-                    log.info("failed: %s: %s", payload.spec.label(), row.reason)
-                if progress:
-                    progress(SweepEvent("finished", len(todo), n_done + n_failed, n_skipped,
-                                        payload.spec, row.status, row.reason, row.wall_time_s))
-        finally:
-            ex.close()
-    elif progress:
-        progress(SweepEvent("plan", 0, skipped=n_skipped))
-    summary = SweepSummary(run_id, store.path, len(grid), n_skipped, n_done, n_failed,
-                           failures, [j.job_id for j in grid], len(stale), n_input_failed,
-                           n_reevaluated)
-    store.end_run(run_id, {"n_done": n_done, "n_failed": n_failed, "n_skipped": n_skipped})
+
+    def make_payload(spec: JobSpec, max_mb: float | None, at_once: int | None) -> JobPayload:
+        return JobPayload(spec, estimator_registry, dataset_registry, divergence_fraction,
+                          divergence_floor_m, max_mb, at_once)
+
+    def record(spec: JobSpec, outcome: JobOutcome) -> ResultRow:
+        return _store_outcome(store, spec, outcome, run_id, git_rev,
+                              replace_done=spec.job_id in stale)
+
+    tally = run_todo(todo, store=store, run_id=run_id, executor=executor, jobs=jobs,
+                     seen=seen, make_payload=make_payload, record=record,
+                     max_memory_mb=max_memory_mb, wait=wait, lease_policy=lease_policy,
+                     progress=progress, skipped=n_skipped, stale=len(stale))
+    elsewhere = tally.elsewhere
+    summary = SweepSummary(run_id, store.path, len(grid), n_skipped, tally.n_done,
+                           tally.n_failed, tally.failures, [j.job_id for j in grid], len(stale),
+                           tally.n_input_failed, n_reevaluated, len(elsewhere),
+                           len(elsewhere.running), elsewhere.holders(), tally.max_memory_mb)
+    store.end_run(run_id, {"n_done": tally.n_done, "n_failed": tally.n_failed,
+                           "n_skipped": n_skipped, "n_elsewhere": len(elsewhere),
+                           "n_elsewhere_running": len(elsewhere.running),
+                           "max_memory_mb": tally.max_memory_mb})
     return summary
 
 
@@ -410,16 +405,28 @@ def _store_outcome(
     *, replace_done: bool = False,
 ) -> ResultRow:
     """Write the job's trajectory, log and row (replacing a stale ``done`` row when
-    ``replace_done``); returns the row."""
+    ``replace_done``); returns the row.
+
+    Raises:
+        ResultsWriteError: a file or the row could not be written (the disk is full); the
+            job's row is left as it was (``started``), so the next sweep runs it again.
+    """
     res = outcome.result
     traj_rel = None
     if res.t_ns is not None and len(res.t_ns):
-        traj_rel = _write_trajectory(store.folder, spec.job_id, res)
+        try:
+            traj_rel = _write_trajectory(store.folder, spec.job_id, res)
+        except OSError as exc:
+            raise _write_error(store.folder / TRAJECTORY_DIR / f"{spec.job_id}.tum", spec,
+                               exc) from exc
     text = outcome.log + ("\n" + res.traceback if res.traceback else "")
     if text.strip():
-        log_dir = store.folder / LOG_DIR
-        log_dir.mkdir(parents=True, exist_ok=True)
-        (log_dir / f"{spec.job_id}.log").write_text(text, encoding="utf-8")
+        log_path = store.folder / LOG_DIR / f"{spec.job_id}.log"
+        try:
+            log_path.parent.mkdir(parents=True, exist_ok=True)
+            log_path.write_text(text, encoding="utf-8")
+        except OSError as exc:
+            raise _write_error(log_path, spec, exc) from exc
     rtf = None
     if res.estimator_time_s and res.sequence_duration_s is not None and res.estimator_time_s > 0:
         rtf = res.sequence_duration_s / res.estimator_time_s
@@ -452,10 +459,31 @@ def _store_outcome(
     return row
 
 
+def _write_error(path: Path, spec: JobSpec, exc: OSError) -> ResultsWriteError:
+    """The error that stops a sweep whose results file ``path`` could not be written."""
+    import errno
+
+    full = exc.errno in (errno.ENOSPC, errno.EDQUOT)
+    why = "the disk is full" if full else "it cannot be written"
+    return ResultsWriteError(
+        f"{path}: {why} ({exc.strerror or exc}); the result of {spec.label()} was not kept "
+        "and the sweep stopped. Free space (or fix the folder) and run the same command "
+        "again: finished jobs are kept, this one runs again")
+
+
 def _write_trajectory(folder: Path, job_id: str, res: Any) -> str | None:
-    """The estimate as ``trajectories/<job_id>.tum`` (relative path), if it is writable, and
-    its pose covariances, if any, as ``trajectories/<job_id>.cov.npz``
-    (:mod:`vio_bench.runner.posecov`)."""
+    """The estimate as ``trajectories/<job_id>.tum`` (relative path), or ``None`` when it has
+    a non-finite pose or is not a valid trajectory; its pose covariances, if any, go to
+    ``trajectories/<job_id>.cov.npz`` (:mod:`vio_bench.runner.posecov`).
+
+    Each file is written under a temporary name and renamed into place, so a file under the
+    final name is always complete.
+
+    Raises:
+        OSError: a file could not be written (the temporary trajectory file is removed).
+    """
+    import os
+
     import numpy as np
 
     from vio_bench.core.trajectory import Trajectory
@@ -464,19 +492,23 @@ def _write_trajectory(folder: Path, job_id: str, res: Any) -> str | None:
 
     if not (np.isfinite(res.p).all() and np.isfinite(res.q_xyzw).all()):
         return None
-    rel = f"{TRAJECTORY_DIR}/{job_id}.tum"
     try:
-        (folder / TRAJECTORY_DIR).mkdir(parents=True, exist_ok=True)
-        write_tum(folder / rel, Trajectory(res.t_ns, res.p, res.q_xyzw))
-    except (OSError, ValueError) as exc:
-        log.warning("could not write trajectory of job %s: %s", job_id, exc)
+        traj = Trajectory(res.t_ns, res.p, res.q_xyzw)
+    except ValueError as exc:
+        log.warning("not a valid trajectory from job %s: %s", job_id, exc)
         return None
-    cov_path = folder / covariance_path(rel)
+    rel = f"{TRAJECTORY_DIR}/{job_id}.tum"
+    final = folder / rel
+    tmp = final.with_name(f".{final.name}.{os.getpid()}.tmp")
     try:
-        if res.pose_covariance is not None:
-            write_pose_covariance(cov_path, res.t_ns, res.pose_covariance)
-        else:
-            cov_path.unlink(missing_ok=True)  # a rerun's estimate has none: no stale file
-    except OSError as exc:
-        log.warning("could not write the pose covariances of job %s: %s", job_id, exc)
+        write_tum(tmp, traj)
+        os.replace(tmp, final)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    cov_path = folder / covariance_path(rel)
+    if res.pose_covariance is not None:
+        write_pose_covariance(cov_path, res.t_ns, res.pose_covariance)
+    else:
+        cov_path.unlink(missing_ok=True)  # a rerun's estimate has none: no stale file
     return rel
