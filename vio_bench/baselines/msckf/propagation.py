@@ -130,6 +130,7 @@ def propagate(
     Q = np.zeros((N_IMU, N_IMU))
     omega = np.zeros(3)
     noise_by_dt: dict[int, np.ndarray] = {}
+    F = _EYE15.copy()
     t = x.t_ns
     for j, (t_s, gyro, accel) in enumerate(samples):
         following = samples[j + 1] if j + 1 < len(samples) else None
@@ -151,17 +152,19 @@ def propagate(
         w = w - bg
         acc = a - ba
         dR = _exp(w * dt)
-        Ra = (R @ (0.5 * (_EYE3 + dR))) @ acc
-        # one step's transition, applied to the accumulated one
-        F = _EYE15.copy()
-        F[TH, BG] = -R * dt
+        R_next = R @ dR
+        Ra = (0.5 * (R + R_next)) @ acc
+        # one step's transition, applied to the accumulated one (F's other blocks stay
+        # identity and zero)
+        Rdt = R * dt
+        F[TH, BG] = -Rdt
         F[V, TH] = -_hat(Ra) * dt
-        F[V, BA] = -R * dt
+        F[V, BA] = -Rdt
         F[P, V] = _EYE3 * dt
         F[P, TH] = F[V, TH] * (0.5 * dt)
-        F[P, BA] = F[V, BA] * (0.5 * dt)
-        # the gyro bias also turns the acceleration within the step (R_mid above)
-        F[V, BG] = (R @ dR) @ _hat(acc) * (0.5 * dt * dt)
+        F[P, BA] = Rdt * (-0.5 * dt)
+        # the gyro bias also turns the acceleration within the step (the mid-step rotation)
+        F[V, BG] = R_next @ _hat(acc) * (0.5 * dt * dt)
         F[P, BG] = F[V, BG] * (0.5 * dt)
         Phi = F @ Phi
         Qd = noise_by_dt.get(step_ns)
@@ -171,7 +174,7 @@ def propagate(
         acc_W = g_W + Ra
         p = p + v * dt + (0.5 * dt * dt) * acc_W
         v = v + acc_W * dt
-        R = R @ dR
+        R = R_next
         t = t_next
     if t_end_ns != x.t_ns:
         R = so3.project_to_so3(R)

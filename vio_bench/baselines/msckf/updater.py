@@ -58,19 +58,19 @@ class Updater:
                               (params.chi2_multiplier * chi2.ppf(0.95, dofs)).tolist(),
                               strict=True))
 
-    def project(self, filt: MsckfFilter, ks: np.ndarray, xy: np.ndarray) -> ProjectedTracks:
-        """Projected rows of tracks seen in window clones ``ks`` (``(n, m)``) at ``xy``."""
+    def project(self, filt: MsckfFilter, ks: np.ndarray, xy: np.ndarray,
+                window: tuple[np.ndarray, ...] | None = None) -> ProjectedTracks:
+        """Projected rows of tracks seen in window clones ``ks`` (``(n, m)``) at ``xy``.
+
+        ``window``: the clones' stacked ``(R, p, R_lin, p_lin)`` (:meth:`window_poses`), when
+        the caller has them.
+        """
         p = self.p
-        Rc = np.stack([c.R for c in filt.clones])
-        pc = np.stack([c.p for c in filt.clones])
+        Rc, pc, Rl, pl = window if window is not None else self.window_poses(filt)
         R, pos = Rc[ks], pc[ks]
         ext = filt.calib
         tri = triangulate(R @ ext.R_I_C, pos + R @ ext.p_I_C, xy)
-        if filt.fej:
-            R_lin = np.stack([c.R_fej for c in filt.clones])[ks]
-            p_lin = np.stack([c.p_fej for c in filt.clones])[ks]
-        else:
-            R_lin, p_lin = R, pos
+        R_lin, p_lin = Rl[ks], pl[ks]
         J = feature_jacobians(tri.p_W, R, pos, R_lin, p_lin, ext.R_I_C, ext.p_I_C, xy)
         usable = (tri.ok & (tri.parallax_rad >= np.radians(p.min_parallax_deg))
                   & np.all(J.depths >= p.min_depth_m, axis=1)
@@ -87,6 +87,17 @@ class Updater:
             cols = np.concatenate([calib_cols, cols], axis=1)
         r_o = np.einsum("nkj,nj->nk", At, J.r)
         return ProjectedTracks(H_o, r_o, cols, usable)
+
+    @staticmethod
+    def window_poses(filt: MsckfFilter) -> tuple[np.ndarray, ...]:
+        """The clones' current poses and their linearisation points (first estimates with
+        FEJ), stacked: ``(R, p, R_lin, p_lin)``."""
+        R = np.stack([c.R for c in filt.clones])
+        pos = np.stack([c.p for c in filt.clones])
+        if not filt.fej:
+            return R, pos, R, pos
+        return (R, pos, np.stack([c.R_fej for c in filt.clones]),
+                np.stack([c.p_fej for c in filt.clones]))
 
     def gate(self, filt: MsckfFilter, t: ProjectedTracks) -> np.ndarray:
         """``(n,)`` whether each projected residual agrees with the state's uncertainty."""
@@ -113,10 +124,11 @@ class Updater:
             groups.setdefault(len(kept), []).append(
                 ([index[o[0]] for o in kept], [(o[1], o[2]) for o in kept]))
         rows_H, rows_r = [], []
+        window = self.window_poses(filt)
         for members in groups.values():
             ks = np.array([k for k, _ in members])
             xy = np.array([z for _, z in members])
-            t = self.project(filt, ks, xy)
+            t = self.project(filt, ks, xy, window)
             passed = self.gate(filt, t)
             st.n_features_rejected_geometry += int(np.sum(~t.usable))
             st.n_features_rejected_chi2 += int(np.sum(t.usable & ~passed))
