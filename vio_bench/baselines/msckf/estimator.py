@@ -11,6 +11,9 @@ and OpenVINS's documented defaults where they apply. Per frame:
    is full (:mod:`~vio_bench.baselines.msckf.updater`): features never enter the state;
 5. marginalise the oldest clone when the window is over-full.
 
+When the images show no motion over ``zupt_window_frames`` frames, a zero-velocity update
+comes before the feature update (standing still, no track has parallax).
+
 ``msckf-calib`` also has the camera-IMU rotation, translation and time offset in the state,
 starting from the nominal calibration, as OpenVINS does. Its image time is the frame stamp
 minus the estimated offset; a frame whose image time is after its stamp is processed when
@@ -101,7 +104,7 @@ class Msckf:
         Returns:
             The estimate with a covariance per pose. Extras: ``initial_state``,
             ``n_updates``, ``n_features_used``, ``n_features_rejected_chi2``,
-            ``n_features_rejected_geometry``, ``mean_features``, ``final_bias_gyro``,
+            ``n_features_rejected_geometry``, ``n_zupt``, ``mean_features``, ``final_bias_gyro``,
             ``final_bias_accel``; for ``msckf-calib`` also ``calib_rot_change_deg``,
             ``calib_trans_change_m``, ``t_offset_est_ms`` (camera minus IMU clock, the
             calibration's convention), ``calib_rot_est_q_xyzw``, ``calib_trans_est_m``.
