@@ -8,12 +8,14 @@ count how often each job really ran.
 from __future__ import annotations
 
 import collections
+import multiprocessing
 import os
 import re
 import signal
 import subprocess
 import sys
 import time
+from typing import Any
 
 import fault_log
 import runner_doubles as doubles
@@ -109,3 +111,31 @@ def _mid_job(store: ResultsStore, pid: int) -> bool:
         done = con.execute("SELECT COUNT(*) FROM jobs WHERE status = 'done' AND run_id = ?",
                            (run_id,)).fetchone()[0]
     return done >= 1
+
+
+def _open_store(path: str, barrier: Any, results: Any) -> None:
+    barrier.wait()
+    try:
+        ResultsStore(path)
+        results.put("ok")
+    except Exception as exc:  # the assertion below shows it
+        results.put(f"{type(exc).__name__}: {exc}")
+
+
+def test_sweepers_creating_one_new_store_at_once_all_open_it(tmp_path):
+    """Six processes open the same new store at the same instant, ten times over. Switching
+    a new store to WAL needs the file to itself; SQLite answers "database is locked" at once
+    to all but one of them, so the others must wait for it rather than fail."""
+    ctx = multiprocessing.get_context("fork")
+    outcomes = []
+    for k in range(10):
+        folder = tmp_path / f"store-{k}"
+        barrier, results = ctx.Barrier(6), ctx.Queue()
+        procs = [ctx.Process(target=_open_store, args=(str(folder), barrier, results))
+                 for _ in range(6)]
+        for p in procs:
+            p.start()
+        for p in procs:
+            p.join(120)
+        outcomes += [results.get(timeout=10) for _ in procs]
+    assert outcomes == ["ok"] * 60, [o for o in outcomes if o != "ok"][:3]

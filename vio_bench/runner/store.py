@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import json
 import sqlite3
+import time
 from collections.abc import Iterable, Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -219,6 +220,23 @@ class ResultRow:
             raise ValueError(f"a result row is 'done' or 'failed', not '{self.status}'")
 
 
+def _ensure_wal(con: sqlite3.Connection, timeout_s: float = 60.0) -> None:
+    """Put the store in WAL mode unless it already is.
+
+    Switching the journal mode needs the file to itself, and SQLite reports "database is
+    locked" at once (no busy wait) while another process has it open, e.g. a second sweeper
+    creating the same new store: then wait for that process to have switched it.
+    """
+    deadline = time.monotonic() + timeout_s
+    while con.execute("PRAGMA journal_mode").fetchone()[0].lower() != "wal":
+        try:
+            con.execute("PRAGMA journal_mode=WAL")
+        except sqlite3.OperationalError as exc:
+            if "locked" not in str(exc) or time.monotonic() > deadline:
+                raise
+            time.sleep(0.05)
+
+
 class ResultsStore:
     """A results store file (created on first use).
 
@@ -246,8 +264,7 @@ class ResultsStore:
                     f"this vio-bench reads versions 1 to {SCHEMA_VERSION}"
                 )
             # nothing is written to a store that is up to date: it opens on a full disk
-            if con.execute("PRAGMA journal_mode").fetchone()[0].lower() != "wal":
-                con.execute("PRAGMA journal_mode=WAL")
+            _ensure_wal(con)
             con.executescript(_SCHEMA)
             columns = {r["name"] for r in con.execute("PRAGMA table_info(jobs)")}
             for column in ("fingerprint", "data_fingerprint", "failure_stage",  # version 1
