@@ -55,8 +55,13 @@ class FilterParams:
     # gate at pixel_sigma_px = 1 yet bias the attitude; measured on the euroc-like test
     # split, the mean ATE falls from 0.086 m at 5 px to 0.042 m at 1 px.
     max_reprojection_px: float = param(
-        1.0, "a triangulated feature with an observation reprojecting farther than this is "
-        "rejected", "px")
+        1.0, "a triangulated feature with an observation reprojecting farther than this "
+        "(or than reprojection_rel times the update's median, when larger) is rejected", "px")
+    # A state gone wrong (a large calibration error at the start) shifts every track: a
+    # fixed limit would then reject them all and the filter could never recover.
+    reprojection_rel: float = param(
+        3.0, "the reprojection limit grows to this times the median of the largest "
+        "reprojection errors of an update's tracks")
     imu_noise_scale: float = param(1.0, "factor on the calibration's IMU noise sigmas")
     # Standing still, no track has parallax and the filter would dead-reckon (OpenVINS's
     # zero-velocity update serves the same purpose).
@@ -91,7 +96,7 @@ class FilterParams:
         if self.max_features_per_update < 1:
             raise ConfigError("max_features_per_update must be >= 1")
         for name in ("pixel_sigma_px", "chi2_multiplier", "imu_noise_scale", "min_depth_m",
-                     "max_reprojection_px"):
+                     "max_reprojection_px", "reprojection_rel"):
             if getattr(self, name) <= 0:
                 raise ConfigError(f"{name} must be > 0, got {getattr(self, name)}")
         if self.max_depth_m <= self.min_depth_m:

@@ -32,13 +32,16 @@ Observations = list[tuple[int, float, float]]
 class ProjectedTracks:
     """Null-space-projected rows of ``n`` tracks of one length.
 
-    ``r_o[i] = H_o[i] dx[cols[i]] + n``; ``usable[i]`` is False where the geometry failed.
+    ``r_o[i] = H_o[i] dx[cols[i]] + n``; ``usable[i]`` is False where the geometry failed
+    (no solution, parallax, depths); ``max_residual[i]`` is the track's largest reprojection
+    error, normalised coordinates.
     """
 
     H_o: np.ndarray
     r_o: np.ndarray
     cols: np.ndarray
     usable: np.ndarray
+    max_residual: np.ndarray
 
 
 class Updater:
@@ -74,8 +77,7 @@ class Updater:
         J = feature_jacobians(tri.p_W, R, pos, R_lin, p_lin, ext.R_I_C, ext.p_I_C, xy)
         usable = (tri.ok & (tri.parallax_rad >= np.radians(p.min_parallax_deg))
                   & np.all(J.depths >= p.min_depth_m, axis=1)
-                  & np.all(J.depths <= p.max_depth_m, axis=1)
-                  & (np.abs(J.r).max(axis=1) <= self.max_reproj))
+                  & np.all(J.depths <= p.max_depth_m, axis=1))
         A = left_null_space(J.H_f)
         At = np.swapaxes(A, 1, 2)
         H_o = project_pose_blocks(A, J.H_pose)
@@ -86,7 +88,17 @@ class Updater:
             calib_cols = np.broadcast_to(np.arange(N_IMU, N_IMU + 6), (n, 6))
             cols = np.concatenate([calib_cols, cols], axis=1)
         r_o = np.einsum("nkj,nj->nk", At, J.r)
-        return ProjectedTracks(H_o, r_o, cols, usable)
+        return ProjectedTracks(H_o, r_o, cols, usable, np.abs(J.r).max(axis=1))
+
+    def reprojection_limit(self, projected: list[ProjectedTracks]) -> float:
+        """The largest reprojection error a track of this update may have: ``max_reprojection_px``,
+        or ``reprojection_rel`` times the median over the update's tracks when that is larger
+        (a poor state shifts every track, an outlier only its own)."""
+        worst = [t.max_residual[t.usable] for t in projected]
+        values = np.concatenate(worst) if worst else np.zeros(0)
+        if values.size == 0:
+            return self.max_reproj
+        return max(self.max_reproj, self.p.reprojection_rel * float(np.median(values)))
 
     @staticmethod
     def window_poses(filt: MsckfFilter) -> tuple[np.ndarray, ...]:
@@ -123,16 +135,18 @@ class Updater:
                 continue
             groups.setdefault(len(kept), []).append(
                 ([index[o[0]] for o in kept], [(o[1], o[2]) for o in kept]))
-        rows_H, rows_r = [], []
         window = self.window_poses(filt)
-        for members in groups.values():
-            ks = np.array([k for k, _ in members])
-            xy = np.array([z for _, z in members])
-            t = self.project(filt, ks, xy, window)
+        projected = [self.project(filt, np.array([k for k, _ in members]),
+                                  np.array([z for _, z in members]), window)
+                     for members in groups.values()]
+        limit = self.reprojection_limit(projected)
+        rows_H, rows_r = [], []
+        for t in projected:
+            usable = t.usable & (t.max_residual <= limit)
             passed = self.gate(filt, t)
-            st.n_features_rejected_geometry += int(np.sum(~t.usable))
-            st.n_features_rejected_chi2 += int(np.sum(t.usable & ~passed))
-            for i in np.flatnonzero(t.usable & passed):
+            st.n_features_rejected_geometry += int(np.sum(~usable))
+            st.n_features_rejected_chi2 += int(np.sum(usable & ~passed))
+            for i in np.flatnonzero(usable & passed):
                 H = np.zeros((t.r_o.shape[1], filt.dim))
                 H[:, t.cols[i]] = t.H_o[i]
                 rows_H.append(H)
