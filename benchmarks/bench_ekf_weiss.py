@@ -23,32 +23,20 @@ from __future__ import annotations
 
 import argparse
 import multiprocessing as mp
-import os
 import sys
 import time
 
-_ONE_THREAD = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+from one_core import pin_one_core, with_prerendered_frames
 
 
 def _child(name: str, preset: str, seed: int, duration: float, params: dict, q) -> None:
-    os.environ.update(_ONE_THREAD)  # before numpy loads in this fresh process
-    try:
-        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
-    except (AttributeError, OSError):
-        pass
-    import cv2
-    import numpy as np
-
-    cv2.setNumThreads(1)
-    from vio_bench.core.types import CameraStream
+    pin_one_core()  # before numpy loads in this fresh process
     from vio_bench.datasets.synthetic import simulate
     from vio_bench.metrics import evaluate
     from vio_bench.registry import default_estimators
 
     seq = simulate(preset, seed, duration)
-    frames = np.stack([seq.camera.frame(k) for k in range(len(seq.camera))])
-    seq = seq.with_(camera=CameraStream(seq.camera.t_ns, frames.__getitem__,
-                                        seq.camera.width, seq.camera.height))
+    seq = with_prerendered_frames(seq)
     est = default_estimators().create(name)
     tic = time.perf_counter()
     out = est.run(seq, params)

@@ -58,6 +58,7 @@ from vio_bench.baselines.msckf.updater import Updater
 from vio_bench.core import so3
 from vio_bench.core.errors import EstimatorFailure
 from vio_bench.core.events import FrameEvent, ImuEvent, event_stream
+from vio_bench.core.timeutil import sec_to_ns
 from vio_bench.core.types import Estimate, Sequence
 from vio_bench.estimator.initial import check_init_mode, initialise
 from vio_bench.estimator.output import PoseCollector, check_divergence
@@ -224,7 +225,7 @@ class _Run:
 
     def _image_time(self, t_ns: int) -> int:
         """The image time (IMU clock) of a frame stamped ``t_ns``, after the last one."""
-        t = int(t_ns - round(self.filt.calib.td * 1e9))
+        t = int(t_ns) - int(sec_to_ns(self.filt.calib.td))
         return max(t, self.filt.x.t_ns + 1)
 
     def _process(self, ev: FrameEvent, t_img: int) -> None:

@@ -14,7 +14,7 @@ Attitude errors are world-frame (``R_true = Exp(dtheta) R``); see
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
@@ -64,7 +64,6 @@ class UpdateStats:
     n_features_rejected_chi2: int = 0
     n_features_rejected_geometry: int = 0
     n_zupt: int = 0
-    residual_rows: list[int] = field(default_factory=list)
 
 
 class MsckfFilter:
@@ -254,7 +253,6 @@ class MsckfFilter:
                 f"t={self.x.t_ns} ns: the covariance stopped being positive definite")
         self._apply(dx)
         self.stats.n_updates += 1
-        self.stats.residual_rows.append(int(H.shape[0]))
 
     def _apply(self, dx: np.ndarray) -> None:
         x = self.x

@@ -4,8 +4,8 @@ The estimator's parameter dict is flat. Its keys, in order: the fields of
 :class:`FilterParams`; for ``msckf-calib`` the fields of :class:`CalibParams` (and the
 filter defaults in :data:`CALIB_OVERRIDES`); then the
 front-end's fields with the prefix ``frontend_``
-(:class:`~vio_bench.baselines.frontend.params.FrontendParams`, with
-:data:`FRONTEND_OVERRIDES`). Each field states its meaning and unit; comments say why a
+(:class:`~vio_bench.baselines.frontend.params.FrontendParams`; every frame is a clone, so its
+keyframe fields are not used). Each field states its meaning and unit; comments say why a
 default is what it is.
 """
 
@@ -123,10 +123,6 @@ class CalibParams:
                 raise ConfigError(f"{f.name} must be > 0, got {getattr(self, f.name)}")
 
 
-#: Front-end defaults of the MSCKF that differ from the generic ones. Every frame is a clone,
-#: so keyframe decisions are not used.
-FRONTEND_OVERRIDES: dict[str, Any] = {}
-
 #: Filter defaults of ``msckf-calib`` that differ from ``msckf``'s. With the extrinsic and the
 #: time offset starting far from the truth, features trusted at 1 px lock a wrong calibration
 #: in early (the linearisation is poor there). On the euroc-like test split at rot=15deg the
@@ -139,7 +135,7 @@ _CALIB_KEYS = tuple(f.name for f in fields(CalibParams))
 
 
 def _frontend_defaults() -> dict[str, Any]:
-    fe = asdict(FrontendParams(**FRONTEND_OVERRIDES))
+    fe = asdict(FrontendParams())
     return {FRONTEND_PREFIX + k: v for k, v in fe.items()}
 
 

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from vio_bench.core import so3
+from vio_bench.core.timeutil import NS_PER_S
 from vio_bench.core.types import ImuNoise
 
 TH, P, V, BG, BA = (slice(3 * i, 3 * i + 3) for i in range(5))
@@ -141,7 +142,7 @@ def propagate(
         if t_next <= t:
             continue
         step_ns = t_next - t
-        dt = step_ns * 1e-9
+        dt = step_ns / NS_PER_S
         if following is None:
             w, a = gyro, accel  # held until the next sample arrives
         else:
@@ -179,7 +180,7 @@ def propagate(
     if t_end_ns != x.t_ns:
         R = so3.project_to_so3(R)
     out = ImuState(int(t_end_ns), R, p, v, bg.copy(), ba.copy())
-    T = (t_end_ns - x.t_ns) * 1e-9
+    T = (t_end_ns - x.t_ns) / NS_PER_S
     p0, v0 = fej_start if fej_start is not None else (x.p, x.v)
     Phi[V, TH] = -_hat(v - v0 - g_W * T)
     Phi[P, TH] = -_hat(p - p0 - v0 * T - 0.5 * g_W * T * T)

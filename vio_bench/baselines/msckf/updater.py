@@ -13,7 +13,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.stats import chi2
 
 from vio_bench.baselines.msckf.features import (
     feature_jacobians,
@@ -56,6 +55,8 @@ class Updater:
         self.p = params
         self.sigma = params.pixel_sigma_px / focal_px
         self.max_reproj = params.max_reprojection_px / focal_px
+        from scipy.stats import chi2  # slow to import: only when an estimator runs
+
         dofs = np.arange(1, 2 * params.max_clones + 2)
         self._gate = dict(zip(dofs.tolist(),
                               (params.chi2_multiplier * chi2.ppf(0.95, dofs)).tolist(),
