@@ -20,7 +20,7 @@ from vio_bench.baselines.msckf.features import (
     project_pose_blocks,
     triangulate,
 )
-from vio_bench.baselines.msckf.filter import MsckfFilter
+from vio_bench.baselines.msckf.filter import Extrinsic, MsckfFilter
 from vio_bench.baselines.msckf.propagation import (
     N_IMU,
     TH,
@@ -190,6 +190,22 @@ def test_propagation_transition_matches_finite_differences():
     assert np.all(np.diag(Q)[:9] > 0)
 
 
+def test_a_clone_back_in_time_is_the_earlier_pose():
+    """The start frame of an image taken before its stamp is cloned back from the stamp."""
+    x = _state_at(1.0)
+    filt = MsckfFilter(x, np.eye(N_IMU) * 1e-4, Extrinsic(T_I_C[:3, :3], T_I_C[:3, 3]),
+                       NOISE, G, P_calib=np.eye(7) * 1e-4)
+    for t, w, f in _samples(0.95, 1.05):
+        filt.add_imu(t, w, f)
+    clone = filt.clone(back_s=0.04)
+    earlier = _state_at(0.96)
+    assert clone.t_ns == earlier.t_ns
+    # extrapolated with the rates at the stamp: closer to the earlier pose than the pose at
+    # the stamp is (to first order: this motion's rate changes by 40 % in those 40 ms)
+    assert so3.angle_between(clone.R, earlier.R) < 0.3 * so3.angle_between(x.R, earlier.R)
+    assert np.linalg.norm(clone.p - earlier.p) < 0.05 * np.linalg.norm(x.p - earlier.p)
+
+
 def test_fej_propagation_carries_the_unobservable_directions():
     """``N(t1) = Phi N(t0)`` for position and yaw when Phi uses the first estimates."""
     x0 = _state_at(3.0, np.array([0.01, 0.0, 0.0]), np.zeros(3))
@@ -266,15 +282,21 @@ def test_a_flight_is_accurate_and_beats_dead_reckoning():
     assert est.extras["n_features_used"] > 1000
 
 
-def test_calibrating_filter_estimates_the_rotation_error():
+def test_calibrating_filter_estimates_the_rotation_error_and_the_offset():
     from vio_bench.metrics import evaluate
     from vio_bench.perturb import apply
 
-    seq = apply(_short(seed=6, duration_s=20.0), "rot=10deg", 0)
+    seq = apply(_short(seed=6, duration_s=20.0), "rot=10deg,dt=40ms", 0)
     est = MsckfCalib().run(seq, {})
     fixed = Msckf().run(seq, {})
-    # the calibrating filter finds most of the rotation and beats the fixed one
-    assert est.extras["calib_rot_change_deg"] == pytest.approx(10.0, abs=2.0)
+    # the alignment finds the rotation and the offset, the filter keeps them, and the
+    # calibrating filter beats the fixed one
+    assert est.extras["aligned"]
+    ex = est.extras
+    assert ex["align_rot_change_deg"] == pytest.approx(10.0, abs=3 * ex["align_sigma_rot_deg"])
+    assert ex["align_t_offset_ms"] == pytest.approx(40.0, abs=3 * ex["align_sigma_td_ms"])
+    assert ex["calib_rot_change_deg"] == pytest.approx(10.0, abs=0.5), ex
+    assert ex["t_offset_est_ms"] == pytest.approx(40.0, abs=3.0), ex
     ate = evaluate(est, seq.groundtruth)["ate_posyaw"]
     assert ate < 0.5 * evaluate(fixed, seq.groundtruth)["ate_posyaw"], ate
 

@@ -25,6 +25,7 @@ from vio_bench.baselines.frontend.outliers import (
     rotate_normalised,
 )
 from vio_bench.baselines.frontend.params import FrontendParams
+from vio_bench.baselines.frontend.rotation import relative_rotation
 from vio_bench.baselines.frontend.tracker import FeatureTracker
 from vio_bench.baselines.frontend.types import TrackedFrame, TrackingStats
 from vio_bench.baselines.frontend.undistort import PointUndistorter, tracked_camera
@@ -41,6 +42,7 @@ __all__ = [
     "essential_inliers",
     "gyro_inliers",
     "median_parallax_px",
+    "relative_rotation",
     "rotate_normalised",
     "tracked_camera",
 ]

@@ -43,9 +43,9 @@ from vio_bench.baselines.frontend import (
     median_parallax_px,
     tracked_camera,
 )
+from vio_bench.baselines.msckf.alignment import Alignment, RotationAligner
 from vio_bench.baselines.msckf.filter import Extrinsic, MsckfFilter
 from vio_bench.baselines.msckf.params import (
-    CalibParams,
     FilterParams,
     default_params,
     param_docs,
@@ -58,7 +58,7 @@ from vio_bench.baselines.msckf.updater import Updater
 from vio_bench.core import so3
 from vio_bench.core.errors import EstimatorFailure
 from vio_bench.core.events import FrameEvent, ImuEvent, event_stream
-from vio_bench.core.timeutil import sec_to_ns
+from vio_bench.core.timeutil import ns_to_sec, sec_to_ns
 from vio_bench.core.types import Estimate, Sequence
 from vio_bench.estimator.initial import check_init_mode, initialise
 from vio_bench.estimator.output import PoseCollector, check_divergence
@@ -124,7 +124,7 @@ class MsckfCalib(Msckf):
     """``msckf`` that also estimates the camera-IMU extrinsic and time offset online."""
 
     name = "msckf-calib"
-    version = "1.0.0"
+    version = "1.1.0"
     calibrates = True
 
 
@@ -139,18 +139,15 @@ def _initial_covariance(p: FilterParams, ground_truth_init: bool) -> np.ndarray:
     return np.diag(sig**2)
 
 
-def _calib_prior(c: CalibParams, R_W_I: np.ndarray, P_imu: np.ndarray
-                 ) -> tuple[np.ndarray, np.ndarray]:
-    """Prior of the calibration and its cross-covariance with the IMU block.
+def _calib_prior(s_rot: float, s_tr: float, s_td: float, R_W_I: np.ndarray,
+                 P_imu: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Prior of the calibration (sigmas: rad, m, s) and its cross-covariance with the IMU.
 
     The initial state fixes the camera pose; how it splits into IMU pose and extrinsic is
     uncertain. With ``R_W_C = Exp(dtheta) R_W_I Exp(dphi) R_I_C`` the camera attitude stays
     put when ``dtheta = -R_W_I dphi``, and its position when ``dp = -R_W_I dp_I_C``.
     """
-    s_rot = np.radians(c.calib_sigma_rot_deg)
-    s_tr = c.calib_sigma_trans_m
-    P_calib = np.diag(np.r_[np.full(3, s_rot**2), np.full(3, s_tr**2),
-                            (c.calib_sigma_td_ms * 1e-3) ** 2])
+    P_calib = np.diag(np.r_[np.full(3, s_rot**2), np.full(3, s_tr**2), s_td**2])
     cross = np.zeros((N_IMU, 7))
     cross[TH, 0:3] = -(s_rot**2) * R_W_I
     cross[POS, 3:6] = -(s_tr**2) * R_W_I
@@ -160,7 +157,13 @@ def _calib_prior(c: CalibParams, R_W_I: np.ndarray, P_imu: np.ndarray
 
 
 class _Run:
-    """One run over one sequence (keeps the loop's state together)."""
+    """One run over one sequence (keeps the loop's state together).
+
+    With ``align`` (``msckf-calib``) the run keeps its events and tracked frames until the
+    :class:`~vio_bench.baselines.msckf.alignment.RotationAligner` answers; then it restarts
+    the filter from the aligned calibration and replays them. Poses already reported stay as
+    they were, so every pose still uses data up to its stamp only.
+    """
 
     def __init__(self, est: Msckf, seq: Sequence, merged: dict[str, Any]) -> None:
         self.est, self.seq = est, seq
@@ -169,79 +172,130 @@ class _Run:
         camera = tracked_camera(seq)
         self.tracker = FeatureTracker(camera, fe)
         self.updater = Updater(self.p, self.tracker.undistorter.focal_px)
-        self.tracks = TrackBook()
+        self.T_I_C_nom = np.asarray(seq.calib.T_I_C, float)
+        self.noise = NoiseDensities.from_imu_noise(seq.calib.imu_noise, self.p.imu_noise_scale)
+        self.out = PoseCollector()
+        self.last_report_ns = -(2**62)
+        self.timing = {"frontend": 0.0, "filter": 0.0}
+        c = self.calib_p
+        self.aligner: RotationAligner | None = None
+        if c is not None and c.align:
+            self.aligner = RotationAligner(
+                np.asarray(self.init.state.gyro_bias, float), self.tracker.undistorter.focal_px,
+                span_frames=c.align_span_frames, max_td_s=c.align_max_td_ms * 1e-3,
+                max_sigma_rot_rad=np.radians(c.align_max_sigma_rot_deg),
+                max_sigma_td_s=c.align_max_sigma_td_ms * 1e-3)
+        self.history: list[ImuEvent | FrameEvent] = []  # kept while the aligner listens
+        self.cached: dict[int, TrackedFrame] = {}
+        self.alignment: Alignment | None = None
+        self.pending: Alignment | None = None
+        self._start_filter(None)
+
+    def _start_filter(self, al: Alignment | None) -> None:
+        """A fresh filter at the initial state; with ``al``, from the aligned calibration."""
         st = self.init.state
-        T = np.asarray(st.T_W_I)
-        x = ImuState(int(st.t_ns), T[:3, :3].copy(), T[:3, 3].copy(),
+        T_W_I = np.asarray(st.T_W_I, float)
+        ext = Extrinsic(self.T_I_C_nom[:3, :3].copy(), self.T_I_C_nom[:3, 3].copy())
+        if al is not None:
+            # the initial camera pose stays; the IMU pose follows the aligned extrinsic
+            T_I_C = np.eye(4)
+            T_I_C[:3, :3], T_I_C[:3, 3] = al.R_I_C, self.T_I_C_nom[:3, 3]
+            T_W_I = T_W_I @ self.T_I_C_nom @ np.linalg.inv(T_I_C)
+            ext = Extrinsic(al.R_I_C.copy(), self.T_I_C_nom[:3, 3].copy(), al.td_s)
+        x = ImuState(int(st.t_ns), T_W_I[:3, :3].copy(), T_W_I[:3, 3].copy(),
                      np.asarray(st.v_W, float).copy(), np.asarray(st.gyro_bias, float).copy(),
                      np.asarray(st.accel_bias, float).copy())
-        self.T_I_C_nom = np.asarray(seq.calib.T_I_C, float)
-        ext = Extrinsic(self.T_I_C_nom[:3, :3].copy(), self.T_I_C_nom[:3, 3].copy())
         P_imu = _initial_covariance(self.p, self.init.mode == "groundtruth")
         P_calib = cross = None
-        if self.calib_p is not None:
-            P_calib, cross = _calib_prior(self.calib_p, x.R, P_imu)
-        noise = NoiseDensities.from_imu_noise(seq.calib.imu_noise, self.p.imu_noise_scale)
-        self.filt = MsckfFilter(x, P_imu, ext, noise, seq.calib.gravity_W, fej=self.p.fej,
-                                P_calib=P_calib, P_cross=cross)
+        c = self.calib_p
+        if c is not None:
+            s_rot, s_td = np.radians(c.calib_sigma_rot_deg), c.calib_sigma_td_ms * 1e-3
+            if al is not None:
+                k = c.align_prior_scale
+                s_rot, s_td = k * al.sigma_rot_rad, k * al.sigma_td_s
+            P_calib, cross = _calib_prior(s_rot, c.calib_sigma_trans_m, s_td, x.R, P_imu)
+        self.filt = MsckfFilter(x, P_imu, ext, self.noise, self.seq.calib.gravity_W,
+                                fej=self.p.fej, P_calib=P_calib, P_cross=cross)
         self.origin = x.p.copy()
-        self.out = PoseCollector()
+        self.tracks = TrackBook()
         self.n_lost = 0
         self.feature_counts: list[int] = []
         self.R_C_prev: np.ndarray | None = None
         # recent frames and their camera attitudes, for the zero-velocity test
         self.recent: deque[tuple[TrackedFrame, np.ndarray]] = deque(
             maxlen=self.p.zupt_window_frames + 1)
-        self.timing = {"frontend": 0.0, "filter": 0.0}
+        self.agenda: list[tuple[int, int, int, FrameEvent]] = []
+        self.known_ns = -(2**62)
 
     # the agenda: reports at frame stamps, frame processing at image times ----------------
     def execute(self) -> Estimate:
         k0 = self.init.frame_index
-        agenda: list[tuple[int, int, int, FrameEvent]] = []
-        known_ns = -(2**62)
-        filt = self.filt
         for ev in event_stream(self.seq):
-            if isinstance(ev, ImuEvent):
-                filt.add_imu(ev.t_ns, ev.gyro, ev.accel)
-                known_ns = ev.t_ns
-            elif isinstance(ev, FrameEvent) and ev.index >= k0:
-                known_ns = ev.t_ns
-                if ev.index == k0:
-                    # the start frame: the initial state is its pose; clone and track it
-                    heapq.heappush(agenda, (ev.t_ns, 0, ev.index, ev))
-                else:
-                    t_img = self._image_time(ev.t_ns)
-                    heapq.heappush(agenda, (t_img, 0, ev.index, ev))
-                heapq.heappush(agenda, (ev.t_ns, 1, ev.index, ev))
-            else:
+            if not (isinstance(ev, ImuEvent) or (isinstance(ev, FrameEvent) and ev.index >= k0)):
                 continue
-            while agenda and agenda[0][0] <= known_ns:
-                t, kind, _, frame = heapq.heappop(agenda)
-                if kind == 0:
-                    self._process(frame, t)
-                else:
-                    self._report(frame.t_ns)
+            if self.aligner is not None:
+                self.history.append(ev)
+                if isinstance(ev, ImuEvent):
+                    self.aligner.add_imu(ev.t_ns, ev.gyro)
+            self._feed(ev)
+            if self.pending is not None:
+                self._restart()
         return self.out.estimate(self._extras(), self.timing)
 
-    def _image_time(self, t_ns: int) -> int:
-        """The image time (IMU clock) of a frame stamped ``t_ns``, after the last one."""
+    def _feed(self, ev: ImuEvent | FrameEvent) -> None:
+        """Hand one event to the filter or the agenda, then work off what is due."""
+        if isinstance(ev, ImuEvent):
+            self.filt.add_imu(ev.t_ns, ev.gyro, ev.accel)
+        else:
+            # the start frame: the initial state is at its stamp; an image taken before
+            # the stamp is cloned back from there
+            first = ev.index == self.init.frame_index
+            t_img = self._image_time(ev.t_ns, clamp=not first)
+            heapq.heappush(self.agenda, (t_img, 0, ev.index, ev))
+            heapq.heappush(self.agenda, (ev.t_ns, 1, ev.index, ev))
+        self.known_ns = ev.t_ns
+        while self.agenda and self.agenda[0][0] <= self.known_ns:
+            t, kind, _, frame = heapq.heappop(self.agenda)
+            if kind == 0:
+                self._process(frame, t)
+            else:
+                self._report(frame.t_ns)
+
+    def _restart(self) -> None:
+        """Start again from the aligned calibration and replay the events so far."""
+        tic = time.perf_counter()
+        self.alignment, self.pending = self.pending, None
+        self.aligner = None
+        events, self.history = self.history, []
+        self._start_filter(self.alignment)
+        for ev in events:
+            self._feed(ev)
+        log.debug("msckf-calib aligned after %d events: %s", len(events), self.alignment)
+        self.timing["filter"] += time.perf_counter() - tic
+
+    def _image_time(self, t_ns: int, clamp: bool = True) -> int:
+        """The image time (IMU clock) of a frame stamped ``t_ns``; with ``clamp``, after the
+        filter's time."""
         t = int(t_ns) - int(sec_to_ns(self.filt.calib.td))
-        return max(t, self.filt.x.t_ns + 1)
+        return max(t, self.filt.x.t_ns + 1) if clamp else t
 
     def _process(self, ev: FrameEvent, t_img: int) -> None:
         filt, p = self.filt, self.p
         tic = time.perf_counter()
         if t_img > filt.x.t_ns:
             filt.propagate_to(t_img)
-        clone = filt.clone()
-        R_W_C = filt.x.R @ filt.calib.R_I_C
+        clone = filt.clone(back_s=float(ns_to_sec(max(0, filt.x.t_ns - t_img))))
+        R_W_C = clone.R @ filt.calib.R_I_C
         hint = None
         if p.use_gyro_prediction and self.R_C_prev is not None:
             hint = R_W_C.T @ self.R_C_prev
         self.timing["filter"] += time.perf_counter() - tic
-        tic = time.perf_counter()
-        frame = self.tracker.track(ev.image(), t_img, ev.index, R_cur_prev=hint)
-        self.timing["frontend"] += time.perf_counter() - tic
+        frame = self.cached.pop(ev.index, None)
+        if frame is None:
+            tic = time.perf_counter()
+            frame = self.tracker.track(ev.image(), t_img, ev.index, R_cur_prev=hint)
+            self.timing["frontend"] += time.perf_counter() - tic
+            self._listen(ev, frame)
         tic = time.perf_counter()
         self.feature_counts.append(len(frame))
         self._check_tracking(len(frame), ev.t_ns)
@@ -267,6 +321,22 @@ class _Run:
         self.R_C_prev = filt.x.R @ filt.calib.R_I_C
         self.timing["filter"] += time.perf_counter() - tic
 
+    def _listen(self, ev: FrameEvent, frame: TrackedFrame) -> None:
+        """Give a newly tracked frame to the aligner; ask it every few pairs; stop at the
+        deadline."""
+        al, c = self.aligner, self.calib_p
+        if al is None or c is None:
+            return
+        if ns_to_sec(ev.t_ns - self.init.state.t_ns) > c.align_max_s:
+            self.aligner, self.history = None, []
+            self.cached.clear()
+            return
+        self.cached[ev.index] = frame
+        n_before = al.n_pairs
+        al.add_frame(ev.t_ns, frame)
+        if al.n_pairs > n_before and al.n_pairs % 5 == 0:
+            self.pending = al.solve()
+
     def _standing_still(self) -> bool:
         """Whether the images show no translation over the last ``zupt_window_frames``."""
         if len(self.recent) < self.recent.maxlen:
@@ -277,7 +347,11 @@ class _Run:
         return n >= self.p.min_tracked_features and parallax < self.p.zupt_max_parallax_px
 
     def _report(self, t_ns: int) -> None:
-        """Record the nominal-body pose and its covariance at ``t_ns``."""
+        """Record the nominal-body pose and its covariance at ``t_ns`` (once: a replay after
+        the alignment does not report again)."""
+        if t_ns <= self.last_report_ns:
+            return
+        self.last_report_ns = t_ns
         tic = time.perf_counter()
         filt = self.filt
         x, P = filt.predict(t_ns)
@@ -354,5 +428,16 @@ class _Run:
                                               + ext.td * 1e3)
             extras["calib_rot_est_q_xyzw"] = [float(v) for v in so3.matrix_to_quat(ext.R_I_C)]
             extras["calib_trans_est_m"] = [float(v) for v in ext.p_I_C]
+            al = self.alignment
+            extras["aligned"] = al is not None
+            if al is not None:
+                R_nom = self.T_I_C_nom[:3, :3]
+                extras["align_rot_change_deg"] = float(
+                    np.degrees(np.linalg.norm(so3.log(R_nom.T @ al.R_I_C))))
+                extras["align_t_offset_ms"] = float(self.seq.calib.t_offset_ns * 1e-6
+                                                    + al.td_s * 1e3)
+                extras["align_sigma_rot_deg"] = float(np.degrees(al.sigma_rot_rad))
+                extras["align_sigma_td_ms"] = float(al.sigma_td_s * 1e3)
+                extras["align_pairs"] = int(al.n_pairs)
         return extras
 

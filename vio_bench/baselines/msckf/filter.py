@@ -32,6 +32,7 @@ from vio_bench.baselines.msckf.propagation import (
 from vio_bench.baselines.msckf.propagation import P as POS
 from vio_bench.core import so3
 from vio_bench.core.errors import EstimatorFailure
+from vio_bench.core.timeutil import sec_to_ns
 
 
 @dataclass
@@ -179,16 +180,27 @@ class MsckfFilter:
         del self.samples[: keep + i]
 
     # window -----------------------------------------------------------------------------
-    def clone(self) -> Clone:
-        """Append the current IMU pose to the window (stochastic cloning)."""
+    def clone(self, back_s: float = 0.0) -> Clone:
+        """Append the IMU pose to the window (stochastic cloning): the current one, or, with
+        ``back_s`` > 0, the one ``back_s`` seconds before, extrapolated with the current
+        rates (the start frame of a run whose images are taken before their stamps)."""
         n, D = N_IMU, self.dim
+        x = self.x
+        omega = self.omega
+        R, pos = x.R, x.p
+        if back_s > 0.0:
+            _, gyro, accel = self._held_samples()[0]
+            omega = gyro - x.bg
+            a_W = x.R @ (accel - x.ba) + self.g_W
+            R = so3.exp(-back_s * (x.R @ omega)) @ x.R
+            pos = x.p - back_s * x.v + 0.5 * back_s**2 * a_W
         J = np.zeros((6, D))
         J[0:3, TH] = np.eye(3)
         J[3:6, POS] = np.eye(3)
         if self.estimate_calib:
             # the image was taken at t - td: d(pose)/d(td) = -(rate of the pose)
-            J[0:3, n + 6] = -(self.x.R @ self.omega)
-            J[3:6, n + 6] = -self.x.v
+            J[0:3, n + 6] = -(x.R @ omega)
+            J[3:6, n + 6] = -x.v
         P = self.P
         PJ = P @ J.T
         new = np.zeros((D + 6, D + 6))
@@ -197,8 +209,8 @@ class MsckfFilter:
         new[D:, :D] = PJ.T
         new[D:, D:] = J @ PJ
         self.P = new
-        c = Clone(self._next_clone, self.x.t_ns, self.x.R.copy(), self.x.p.copy(),
-                  self.x.R.copy(), self.x.p.copy())
+        t_ns = x.t_ns - int(sec_to_ns(back_s))
+        c = Clone(self._next_clone, t_ns, R.copy(), pos.copy(), R.copy(), pos.copy())
         self._next_clone += 1
         self.clones.append(c)
         return c

@@ -116,10 +116,28 @@ class CalibParams:
     max_td_ms: float = param(
         500.0, "an estimated time offset farther than this from the nominal one is "
         "divergence", "ms")
+    # A filter linearised 15 deg from the truth turns overconfident before vision has fixed
+    # the calibration; the hand-eye alignment needs only rotations, not the filter's state.
+    align: bool = param(
+        True, "align the camera-IMU rotation and time offset from the first seconds of "
+        "rotation (camera against gyro), then restart the filter from them")
+    align_span_frames: int = param(10, "frames between the two frames of an alignment pair")
+    align_max_s: float = param(
+        20.0, "time after the start frame within which the alignment must succeed; later the "
+        "filter goes on from the nominal prior", "s")
+    align_max_td_ms: float = param(
+        150.0, "time offsets the alignment searches (both signs)", "ms")
+    align_max_sigma_rot_deg: float = param(
+        2.0, "the alignment answers once its rotation sigma (worst axis) is below this", "deg")
+    align_max_sigma_td_ms: float = param(
+        5.0, "and once its time-offset sigma is below this", "ms")
+    align_prior_scale: float = param(
+        3.0, "the filter's calibration prior after alignment: this times the alignment's "
+        "sigmas")
 
     def __post_init__(self) -> None:
         for f in fields(self):
-            if getattr(self, f.name) <= 0:
+            if f.type != "bool" and getattr(self, f.name) <= 0:
                 raise ConfigError(f"{f.name} must be > 0, got {getattr(self, f.name)}")
 
 
