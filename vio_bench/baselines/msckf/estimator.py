@@ -74,7 +74,7 @@ class Msckf:
     """Monocular MSCKF with the nominal camera-IMU calibration (``msckf``)."""
 
     name = "msckf"
-    version = "1.0.0"
+    version = "1.0.1"
     calibrates = False
 
     def default_params(self) -> dict[str, Any]:

@@ -243,12 +243,16 @@ class MsckfFilter:
             EstimatorFailure: the innovation covariance or the updated covariance is not
                 positive definite.
         """
-        if H.shape[0] > H.shape[1]:
-            Q1, R1 = np.linalg.qr(H, mode="reduced")
-            H, r = R1, Q1.T @ r
+        # the columns H touches (feature rows leave the IMU block out): the QR and the
+        # innovation need only those
+        nz = np.flatnonzero(np.any(H != 0.0, axis=0))
+        Hn = H[:, nz]
+        if Hn.shape[0] > Hn.shape[1]:
+            Q1, Hn = np.linalg.qr(Hn, mode="reduced")
+            r = Q1.T @ r
         P = self.P
-        PHt = P @ H.T
-        S = H @ PHt
+        PHt = P[:, nz] @ Hn.T
+        S = Hn @ PHt[nz]
         S[np.diag_indices_from(S)] += sigma2
         try:
             c = scipy.linalg.cho_factor(S, lower=True, check_finite=False)

@@ -55,11 +55,12 @@ class Updater:
         self.p = params
         self.sigma = params.pixel_sigma_px / focal_px
         self.max_reproj = params.max_reprojection_px / focal_px
-        from scipy.stats import chi2  # slow to import: only when an estimator runs
+        # the 95 % chi-square quantiles (scipy.special: scipy.stats takes a second to import)
+        from scipy.special import chdtri
 
         dofs = np.arange(1, 2 * params.max_clones + 2)
         self._gate = dict(zip(dofs.tolist(),
-                              (params.chi2_multiplier * chi2.ppf(0.95, dofs)).tolist(),
+                              (params.chi2_multiplier * chdtri(dofs, 0.05)).tolist(),
                               strict=True))
 
     def project(self, filt: MsckfFilter, ks: np.ndarray, xy: np.ndarray,
@@ -141,19 +142,29 @@ class Updater:
                                   np.array([z for _, z in members]), window)
                      for members in groups.values()]
         limit = self.reprojection_limit(projected)
-        rows_H, rows_r = [], []
+        accepted = []
         for t in projected:
             usable = t.usable & (t.max_residual <= limit)
             passed = self.gate(filt, t)
             st.n_features_rejected_geometry += int(np.sum(~usable))
             st.n_features_rejected_chi2 += int(np.sum(usable & ~passed))
-            for i in np.flatnonzero(usable & passed):
-                H = np.zeros((t.r_o.shape[1], filt.dim))
-                H[:, t.cols[i]] = t.H_o[i]
-                rows_H.append(H)
-                rows_r.append(t.r_o[i])
-        if not rows_H:
+            idx = np.flatnonzero(usable & passed)
+            if idx.size:
+                accepted.append((t, idx))
+        if not accepted:
             return 0
-        filt.update(np.concatenate(rows_H), np.concatenate(rows_r), self.sigma**2)
-        st.n_features_used += len(rows_H)
-        return len(rows_H)
+        # every track's rows, scattered into the full width in one assignment per length
+        n_rows = sum(idx.size * t.r_o.shape[1] for t, idx in accepted)
+        H = np.zeros((n_rows, filt.dim))
+        r = np.empty(n_rows)
+        row = 0
+        for t, idx in accepted:
+            k = t.r_o.shape[1]
+            rows = row + np.arange(idx.size * k).reshape(idx.size, k, 1)
+            H[rows, t.cols[idx][:, None, :]] = t.H_o[idx]
+            r[row:row + idx.size * k] = t.r_o[idx].reshape(-1)
+            row += idx.size * k
+        filt.update(H, r, self.sigma**2)
+        n_used = sum(idx.size for _, idx in accepted)
+        st.n_features_used += n_used
+        return n_used
