@@ -212,3 +212,34 @@ def test_recipe_file_errors(tmp_path, tiny_recipe):
     with pytest.raises(ConfigError, match="start file not found"):
         run_recipe(read_recipe(_write(tmp_path / "z.toml", tiny_recipe.replace(
             'name = "one"', 'name = "one"\ninit_weights = "nowhere.pt"'))), tmp_path / "o")
+
+
+class _Stop(Exception):
+    """Stands in for the end of a session."""
+
+
+def test_a_stage_stopped_part_way_continues_from_its_last_validation(tmp_path, monkeypatch,
+                                                                     tiny_recipe):
+    from vio_bench.learned import train_loop
+
+    rec = read_recipe(_write(tmp_path / "tiny.toml", tiny_recipe))
+    run_recipe(rec, tmp_path / "whole")
+    out = tmp_path / "run"
+    real, calls = train_loop.train_step, {"n": 0}
+
+    def step(*args, **kwargs):
+        if calls["n"] == 3:  # stage one validated at step 2 and is in its fourth step
+            raise _Stop
+        calls["n"] += 1
+        return real(*args, **kwargs)
+
+    with monkeypatch.context() as m:
+        m.setattr(train_loop, "train_step", step)
+        with pytest.raises(_Stop):
+            run_recipe(rec, out)
+    assert (out / "one" / "vinet-resume.pt").is_file()
+    again = run_recipe(rec, out)
+    assert json.loads((out / "one" / "vinet-last.json").read_text())["resumed_at_steps"] == [2]
+    for name in ("one/vinet.pt", "one/vinet-step4.pt", "two/vinet-last.pt"):
+        assert _same(out / name, tmp_path / "whole" / name), name
+    assert again[-1].carried == out / "two" / "vinet-last.pt"

@@ -28,6 +28,7 @@ class _Lane:
     arr: SequenceArrays | None = None
     k: int = 0
     origin: int = 0
+    draw: dict | None = None  # the generator's state just before ``arr`` was drawn
 
 
 class LaneBatcher:
@@ -87,6 +88,7 @@ class LaneBatcher:
 
     def _start_pass(self, lane: _Lane) -> None:
         i = self._next_sequence()
+        lane.draw = self.rng.bit_generator.state
         arr = self.source(i, self.rng)
         if len(arr) <= self.T:
             raise ConfigError(f"sequence {arr.id}: {len(arr)} frames, fewer than a window")
@@ -102,6 +104,7 @@ class LaneBatcher:
             if reset:
                 self._start_pass(lane)
             elif self.redraw:
+                lane.draw = self.rng.bit_generator.state
                 fresh = self.source(lane.seq, self.rng)
                 if len(fresh) != len(lane.arr):
                     raise ConfigError(
@@ -115,6 +118,35 @@ class LaneBatcher:
             resets.append(bool(reset))
             lane.k += self.T
         return collate(windows, origins, resets)
+
+    def state_dict(self) -> dict:
+        """Where the batcher stands (the generator, the queue, each lane's pass and window),
+        as plain values: :meth:`load_state_dict` on a batcher made with the same source and
+        settings continues with the same batches."""
+        return {"rng": self.rng.bit_generator.state, "queue": [int(i) for i in self._queue],
+                "passes": int(self.passes),
+                "lanes": [{"seq": int(ln.seq), "k": int(ln.k), "origin": int(ln.origin),
+                           "draw": ln.draw} for ln in self._lanes]}
+
+    def load_state_dict(self, state: dict) -> None:
+        """Continue from :meth:`state_dict`'s values: each lane's pass is drawn again from the
+        generator state it was first drawn from."""
+        lanes = state["lanes"]
+        if len(lanes) != self.B:
+            raise ConfigError(f"the saved batcher has {len(lanes)} lanes, this one {self.B}")
+        for lane, saved in zip(self._lanes, lanes, strict=True):
+            lane.seq, lane.k, lane.origin = int(saved["seq"]), int(saved["k"]), int(saved["origin"])
+            lane.draw, lane.arr = saved["draw"], None
+            if lane.seq >= 0:
+                if not 0 <= lane.seq < len(self.lengths):
+                    raise ConfigError(f"the saved batcher's lane sequence {lane.seq} is not one "
+                                      f"of the {len(self.lengths)} training sequences")
+                rng = np.random.Generator(type(self.rng.bit_generator)())
+                rng.bit_generator.state = lane.draw
+                lane.arr = self.source(lane.seq, rng)
+        self._queue = [int(i) for i in state["queue"]]
+        self.passes = int(state["passes"])
+        self.rng.bit_generator.state = state["rng"]
 
     def __iter__(self):
         while True:

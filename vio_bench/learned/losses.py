@@ -200,6 +200,21 @@ class Updater:
             self.opt_f2f = make_optimizer(optimizer, self.pre_params, schedule.lr, rms_alpha,
                                           rms_eps)
 
+    def state_dict(self) -> dict:
+        """The optimisers' states (to continue a run)."""
+        return {"pose": None if self.opt_pose is None else self.opt_pose.state_dict(),
+                "f2f": None if self.opt_f2f is None else self.opt_f2f.state_dict()}
+
+    def load_state_dict(self, state: dict) -> None:
+        """Continue from :meth:`state_dict`'s values."""
+        for key, opt in (("pose", self.opt_pose), ("f2f", self.opt_f2f)):
+            if (opt is None) != (state.get(key) is None):
+                raise ConfigError(f"the saved run has {'no ' if state.get(key) is None else ''}"
+                                  f"'{key}' optimiser and this one "
+                                  f"{'has' if opt is not None else 'has none'}")
+            if opt is not None:
+                opt.load_state_dict(state[key])
+
     def rates(self, progress: float) -> tuple[float, float]:
         """``(λ1, λ2)`` in use at ``progress`` (the unused one is 0)."""
         if self.loss == "f2f":
@@ -245,7 +260,3 @@ class Updater:
             combined = (lam1 * l_pose + lam2 * l_f2f) / (lam1 + lam2)
             self._apply(self.opt_f2f, self.pre_params,
                         self._grads(self.pre_params, combined, False), lam1 + lam2)
-
-    def state_dict(self) -> dict:
-        return {k: o.state_dict() for k, o in (("pose", self.opt_pose), ("f2f", self.opt_f2f))
-                if o is not None}

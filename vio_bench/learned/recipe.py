@@ -28,7 +28,9 @@ file other than ``previous`` is a path relative to the recipe's folder.
 Each stage runs into ``DIR/NAME/`` and, once it has finished, writes ``DIR/NAME/stage.json``
 (the stage's settings, the SHA-256 of the file it started from and of its carried
 checkpoint). A stage whose record, carried checkpoint and card are all there and agree is
-skipped, so a run that was killed continues with the stage it was in. A stage whose start
+skipped, so a run that was killed continues with the stage it was in; a ``vinet``/``vnet``
+stage continues from its last validation (its saved state, :mod:`~vio_bench.learned.resume`)
+when that has the stage's settings. A stage whose start
 file changed (the previous stage ran again) runs again. A folder made from other settings is
 refused, not overwritten.
 
@@ -48,6 +50,7 @@ from typing import Any
 
 from vio_bench.core.errors import ConfigError
 from vio_bench.learned.checkpoint import atomic_write, card_path, file_sha256
+from vio_bench.learned.resume import resume_path
 from vio_bench.learned.stage import PREVIOUS, Stage, make_stage, train_stage
 
 log = logging.getLogger(__name__)
@@ -181,10 +184,16 @@ def run_recipe(recipe: Recipe, out: Path | str,
             outcome = StageOutcome(stage.name, True, carried, "finished in an earlier run")
         else:
             (folder / STAGE_RECORD).unlink(missing_ok=True)
-            _remove_outputs(folder, stage)  # a stale checkpoint must not pass for this run's
+            # a stage stopped part-way continues from its saved state when that has the
+            # stage's settings (its start file's hash included); otherwise no stale
+            # checkpoint may pass for this run's
+            saved = stage.kind != "flow" and resume_path(folder, stage.stem).is_file()
+            if not saved:
+                _remove_outputs(folder, stage)
             log.info("stage %s: training into %s", stage.name, folder)
             card = {"recipe": {"file": recipe.path.name, "stage": stage.name}}
             result = train_stage(stage, folder, extra_card=card,
+                                 resume="auto" if saved else "no",
                                  **{k: str(v) for k, v in starts.items() if v})
             if not carried.is_file():
                 raise ConfigError(f"stage '{stage.name}': the run wrote no {carried.name} "

@@ -271,7 +271,8 @@ def command_stage(kind: str, minutes: float | None, steps: int | None,
 
 
 def train_stage(stage: Stage, out: Path | str, init_encoder: str | None = None,
-                init_weights: str | None = None, extra_card: Mapping[str, Any] | None = None):
+                init_weights: str | None = None, extra_card: Mapping[str, Any] | None = None,
+                resume: str = "no"):
     """Run ``stage`` into the folder ``out``.
 
     Args:
@@ -280,12 +281,20 @@ def train_stage(stage: Stage, out: Path | str, init_encoder: str | None = None,
         init_encoder, init_weights: the start files, in place of the stage's own (a recipe
             resolves ``previous`` and relative paths).
         extra_card: more model-card fields.
+        resume: ``"no"``, ``"yes"`` or ``"auto"``: whether to continue the run saved in
+            ``out`` (:func:`~vio_bench.learned.train_loop.train_model`; ``vinet``/``vnet``).
+
+    Raises:
+        ConfigError: ``resume`` other than ``"no"`` for a ``flow`` stage.
 
     Returns:
         :class:`~vio_bench.learned.train_loop.TrainResult`, or
         :class:`~vio_bench.learned.flow_pretrain.FlowResult` for ``flow``.
     """
     if stage.kind == "flow":
+        if resume != "no":
+            raise ConfigError("flow pretraining cannot continue a run part-way; its stages "
+                              "are short (run it again from the start)")
         from vio_bench.learned.flow_pretrain import flow_pretrain_main
 
         return flow_pretrain_main(stage.preset, stage.dataset, out, epochs=stage.epochs,
@@ -300,4 +309,5 @@ def train_stage(stage: Stage, out: Path | str, init_encoder: str | None = None,
                       n_train=stage.train_sequences, n_val=stage.val_sequences,
                       train_duration_s=stage.train_duration, val_duration_s=stage.val_duration,
                       model_options=dict(stage.model) or None, extra_card=extra_card,
-                      **{k: v for k, v in start.items() if v is not None}, **stage.options)
+                      resume=resume, **{k: v for k, v in start.items() if v is not None},
+                      **stage.options)

@@ -43,6 +43,7 @@ def train_main(
     val_duration_s: float | None = 30.0,
     model_options: dict[str, Any] | None = None,
     extra_card: dict[str, Any] | None = None,
+    resume: str = "no",
     **options: Any,
 ) -> TrainResult:
     """Train ``vinet`` or ``vnet`` (the CLI's ``vio-bench train vinet|vnet``).
@@ -66,6 +67,9 @@ def train_main(
         options: further :class:`TrainOptions` fields (``batch_size``, ``window``, ``lr``...;
             text or typed, :func:`~vio_bench.learned.option_values.train_option_values`).
         extra_card: more model-card fields (a recipe run records its stage).
+        resume: ``"no"``, ``"yes"`` (continue the run saved in ``out``) or ``"auto"``
+            (continue it when it has these settings); see
+            :func:`~vio_bench.learned.train_loop.train_model`.
 
     Raises:
         ConfigError: an unknown option or a value that does not convert.
@@ -95,4 +99,5 @@ def train_main(
 
     torch.manual_seed(seed)
     model = VINet(cfg)
-    return train_model(model, spec, opts, out, name, {"preset": preset, **(extra_card or {})})
+    return train_model(model, spec, opts, out, name, {"preset": preset, **(extra_card or {})},
+                       resume=resume)

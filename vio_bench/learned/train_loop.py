@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from vio_bench.core.errors import ConfigError
 from vio_bench.learned.losses import (
     JointSchedule,
     LossWeights,
@@ -146,17 +147,63 @@ class CurveLog:
 
     Args:
         f: the open text file.
+        kept: rows already in ``f`` after its header (a continued run; the header is not
+            written again), or ``None`` for a new file.
     """
 
-    def __init__(self, f) -> None:
+    def __init__(self, f, kept: int | None = None) -> None:
         self.f = f
-        csv.DictWriter(f, CURVE_FIELDS).writeheader()
+        self.rows = kept or 0
+        if kept is None:
+            csv.DictWriter(f, CURVE_FIELDS).writeheader()
 
     def write(self, row: dict[str, Any]) -> None:
         """One row; columns missing from ``row`` stay empty."""
         csv.DictWriter(self.f, CURVE_FIELDS).writerow(
             {k: row.get(k, "") for k in CURVE_FIELDS})
         self.f.flush()
+        self.rows += 1
+
+
+def _reopen_curves(path: Path, rows: int):
+    """``path`` cut back to its header and first ``rows`` rows (what a saved state had
+    written), open for appending."""
+    lines = path.read_text().splitlines(keepends=True) if path.is_file() else []
+    if len(lines) < rows + 1:
+        raise ConfigError(f"{path}: {max(len(lines) - 1, 0)} curve rows, the saved state "
+                          f"wrote {rows}")
+    path.write_text("".join(lines[: rows + 1]))
+    return open(path, "a", newline="")
+
+
+def _carried_values(state) -> dict[str, Any]:
+    """The recurrent state carried between windows, as tensors (``VINetState``'s fields)."""
+    return {"core": list(state.core), "imu": None if state.imu is None else list(state.imu),
+            "pose": state.pose, "accel_sum": state.accel_sum}
+
+
+def _carried_state(values: dict[str, Any]):
+    from vio_bench.learned.model import VINetState
+
+    imu = values["imu"]
+    return VINetState(tuple(values["core"]), None if imu is None else tuple(imu),
+                      values["pose"], values["accel_sum"])
+
+
+def _remove_later_steps(out: Path, name: str, step: int) -> None:
+    """Delete ``OUT/NAME-stepN.pt`` (and cards) for ``N > step``: files the state a run
+    continues from did not know (it writes them again when it gets there)."""
+    for path in out.glob(f"{name}-step*.*"):
+        n = path.stem.removeprefix(f"{name}-step")
+        if path.suffix in (".pt", ".json") and n.isdigit() and int(n) > step:
+            path.unlink(missing_ok=True)
+
+
+def _remove_run_outputs(out: Path, name: str) -> None:
+    """Delete ``OUT/NAME.pt``, ``NAME-*.pt`` and their cards: another run's outputs."""
+    for pattern in (f"{name}.pt", f"{name}.json", f"{name}-*.pt", f"{name}-*.json"):
+        for path in out.glob(pattern):
+            path.unlink(missing_ok=True)
 
 
 class CheckpointWriter:
@@ -207,8 +254,12 @@ class _Losses:
         return self.sums[0] / self.n, self.sums[1] / self.n
 
 
+#: How :func:`train_model` treats a saved state (``OUT/NAME-resume.pt``).
+RESUME_MODES = ("no", "yes", "auto")
+
+
 def train_model(model, spec: DataSpec, opts: TrainOptions, out: Path | str, name: str,
-                extra_card: dict[str, Any] | None = None) -> TrainResult:
+                extra_card: dict[str, Any] | None = None, resume: str = "no") -> TrainResult:
     """Train ``model`` in place on ``spec`` (see the module docstring).
 
     Args:
@@ -218,16 +269,26 @@ def train_model(model, spec: DataSpec, opts: TrainOptions, out: Path | str, name
         out: output folder.
         name: checkpoint name (``OUT/NAME.pt``).
         extra_card: more model-card fields (e.g. the preset).
+        resume: ``"no"``: start afresh; ``"yes"``: continue the run saved in
+            ``OUT/NAME-resume.pt`` (:mod:`~vio_bench.learned.resume`), which must be there
+            and have this run's settings; ``"auto"``: continue it when it is there with these
+            settings, else delete the folder's ``NAME`` outputs and start afresh.
 
     Returns:
         the outputs and the best validation ATE.
+
+    Raises:
+        ConfigError: ``resume="yes"`` without a matching saved state.
     """
     import torch
 
     from vio_bench import perturb
     from vio_bench.learned.batcher import LaneBatcher
     from vio_bench.learned.checkpoint import git_revision
+    from vio_bench.learned.resume import load_resume, resume_path, save_resume, settings_of
 
+    if resume not in RESUME_MODES:
+        raise ConfigError(f"resume must be one of {', '.join(RESUME_MODES)}, got '{resume}'")
     # the code that trains is the code of the start: the tree may change while a run goes on
     commit, dirty = git_revision()
     out = Path(out)
@@ -275,24 +336,70 @@ def train_model(model, spec: DataSpec, opts: TrainOptions, out: Path | str, name
         **(extra_card or {}),
     }
 
+    settings = settings_of(card_base, asdict(model.cfg))
+    saved_path = resume_path(out, name)
+    saved = None
+    if resume == "yes" and not saved_path.is_file():
+        raise ConfigError(f"nothing to resume in {out}: no {saved_path.name}")
+    if resume != "no" and saved_path.is_file():
+        try:
+            saved = load_resume(saved_path, settings)
+        except ConfigError:
+            if resume == "yes":
+                raise
+            log.info("%s is another run's: starting afresh", saved_path)
+            _remove_run_outputs(out, name)
+
     average = WeightAverage(model, opts.ema_decay) if opts.ema_decay else None
     validate = Validator(val_arrays, opts.val_chunk, average)
     writer = CheckpointWriter(out, name, opts.keep_checkpoints, average)
     start = time.perf_counter()
-    step = epoch = 0
+    step = epoch = ran = 0
     state = model.initial_state(opts.batch_size)
-    with open(curves, "w", newline="") as f:
-        curve_log = CurveLog(f)
-        v0 = validate(model)
-        curve_log.write({"epoch": 0, "step": 0, "windows": 0, "elapsed_s": 0.0,
-                         "progress": 0.0, "val_ate_m": v0["ate_m"], "val_rot_deg": v0["rot_deg"]})
-        log.info("epoch 0: validation ATE %.3f m", v0["ate_m"])
+    resumed_at: list[int] = []
+    if saved is not None:
+        model.load_state_dict(saved["model"])
+        updater.load_state_dict(saved["optimizers"])
+        if average is not None:
+            average.load_state_dict(saved["average"])
+        writer.best = float(saved["best"])
+        state = _carried_state(saved["carried"])
+        batcher.load_state_dict(saved["batcher"])
+        torch.set_rng_state(saved["torch_rng"])
+        step, epoch, ran = int(saved["step"]), int(saved["epoch"]), int(saved["ran"])
+        start -= float(saved["elapsed_s"])
+        resumed_at = [int(v) for v in saved["resumed_at_steps"]] + [step]
+        card_base["resumed_at_steps"] = resumed_at
+        _remove_later_steps(out, name, step)
+        log.info("continuing %s from step %d (epoch %d)", saved_path, step, epoch)
+    opened = (_reopen_curves(curves, int(saved["curve_rows"])) if saved is not None
+              else open(curves, "w", newline=""))
+    with opened as f:
+        curve_log = CurveLog(f, None if saved is None else int(saved["curve_rows"]))
+        if saved is None:
+            v0 = validate(model)
+            curve_log.write({"epoch": 0, "step": 0, "windows": 0, "elapsed_s": 0.0,
+                             "progress": 0.0, "val_ate_m": v0["ate_m"],
+                             "val_rot_deg": v0["rot_deg"]})
+            log.info("epoch 0: validation ATE %.3f m", v0["ate_m"])
         done = False
         losses = _Losses()
-        last_eval_step = 0
+        last_eval_step = step
+
+        def save_state() -> None:
+            """Everything the next iteration depends on, into ``OUT/NAME-resume.pt``."""
+            save_resume(saved_path, {
+                "settings": settings, "step": step, "epoch": epoch, "ran": ran,
+                "elapsed_s": time.perf_counter() - start, "model": model.state_dict(),
+                "optimizers": updater.state_dict(),
+                "average": None if average is None else average.state_dict(),
+                "best": writer.best, "carried": _carried_values(state.detach()),
+                "batcher": batcher.state_dict(), "torch_rng": torch.get_rng_state(),
+                "curve_rows": curve_log.rows, "resumed_at_steps": resumed_at})
 
         def checkpoint() -> None:
-            """Validate, log a curve row and write the checkpoints at the current step."""
+            """Validate, log a curve row, write the checkpoints and save the run's state at
+            the current step."""
             nonlocal losses, last_eval_step
             last_eval_step = step
             elapsed = time.perf_counter() - start
@@ -313,11 +420,14 @@ def train_model(model, spec: DataSpec, opts: TrainOptions, out: Path | str, name
                     "curves": curves.name}
             writer.write(model, card, v["ate_m"], step)
             losses = _Losses()
+            save_state()
 
+        if opts.epochs is not None and epoch >= opts.epochs:
+            done = True  # a continued run that had finished
         while not done:
             model.train()
-            ran = 0
-            for _ in range(steps_per_epoch):
+            ran_before = ran  # iterations of this epoch already done (a continued run)
+            while ran < steps_per_epoch:
                 progress = budget_progress(step, time.perf_counter() - start, total_steps,
                                            opts.minutes)
                 if progress >= 1.0:
@@ -335,9 +445,10 @@ def train_model(model, spec: DataSpec, opts: TrainOptions, out: Path | str, name
                         and ran < steps_per_epoch:
                     checkpoint()
                     model.train()
-            if ran == 0:
+            if ran == ran_before:
                 break
             epoch += 1
+            ran = 0
             if step != last_eval_step:  # not just validated within the epoch
                 checkpoint()
             if opts.epochs is not None and epoch >= opts.epochs:

@@ -54,6 +54,19 @@ class WeightAverage:
                 self.average[name].mul_(self.decay).add_(p.detach(), alpha=1.0 - self.decay)
         self.updates += 1
 
+    def state_dict(self) -> dict:
+        """The average and its update count (to continue a run)."""
+        return {"average": {k: v.clone() for k, v in self.average.items()},
+                "updates": self.updates, "decay": self.decay}
+
+    def load_state_dict(self, state: dict) -> None:
+        """Continue from :meth:`state_dict`'s values."""
+        if set(state["average"]) != set(self.average):
+            raise ValueError("the saved average is of other parameters")
+        for k, v in state["average"].items():
+            self.average[k].copy_(v)
+        self.updates = int(state["updates"])
+
     @contextmanager
     def applied(self, model) -> Iterator[None]:
         """Inside the block the model holds the averaged parameters; afterwards its own again."""
