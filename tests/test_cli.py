@@ -7,6 +7,7 @@ folder declaring them as entry points, exactly as a third-party plugin would be.
 
 from __future__ import annotations
 
+import csv
 import json
 import os
 import subprocess
@@ -293,3 +294,24 @@ def test_train_takes_the_synthetic_split_sizes_and_durations(tmp_path):
     bad = invoke("train", "vinet", "--preset", "tiny", "--epochs", "1", "--out",
                  str(tmp_path / "b"), "--val-sequences", "0")
     assert bad.exit_code != 0 and "validation sequences: need at least 1" in bad.output
+
+
+def test_train_resume_continues_the_run_in_a_folder(tmp_path):
+    flags = ["--preset", "tiny", "--train-sequences", "1", "--val-sequences", "1",
+             "--train-duration", "2", "--val-duration", "2", "--option", "batch_size=1",
+             "--option", "window=8", "--option", "threads=1"]
+    first = invoke("train", "vinet", "--steps", "2", "--out", str(tmp_path), *flags)
+    assert first.exit_code == 0, first.output
+    # the same run given a longer budget is another run: refused, with the field named
+    other = invoke("train", "vinet", "--steps", "4", "--resume", str(tmp_path), *flags)
+    assert other.exit_code != 0 and "training.steps: 2 then, 4 now" in other.output
+    same = invoke("train", "vinet", "--steps", "2", "--resume", str(tmp_path), *flags)
+    assert same.exit_code == 0, same.output
+    # the finished run continued: nothing trained again, no curve row added
+    rows = list(csv.DictReader(open(tmp_path / "vinet-curves.csv")))
+    assert [int(r["step"]) for r in rows] == [0, 2]
+    empty = invoke("train", "vinet", "--steps", "2", "--resume", str(tmp_path / "none"), *flags)
+    assert empty.exit_code != 0 and "nothing to resume" in empty.output
+    both = invoke("train", "vinet", "--resume", str(tmp_path), "--out", str(tmp_path / "x"),
+                  *flags)
+    assert both.exit_code != 0 and "drop --out" in both.output

@@ -91,8 +91,10 @@ def test_index_html_is_self_contained_and_its_references_exist(made):
     joined = " ".join(p.placeholders)
     assert "KITTI-like" in joined and "translation" in joined
     assert "no estimator in the store reports pose covariances" in joined
-    # translation table, its curve, KITTI segments, consistency (no pose covariances)
-    assert len(p.placeholders) == 4
+    assert "no finished run on a KITTI-like sequence" in joined  # the KITTI table
+    # translation table, its curve, KITTI segments figure and table, consistency (no pose
+    # covariances)
+    assert len(p.placeholders) == 5
 
 
 def test_readme_links_exist_and_mirror_the_page(made):
@@ -103,7 +105,7 @@ def test_readme_links_exist_and_mirror_the_page(made):
     for link in links:
         assert not re.match(r"^[a-z]+:", link) and (out / link).is_file(), link
     assert md.count("![") == 4
-    assert md.count("> **Not available:**") == 4  # as the page: with the consistency placeholder
+    assert md.count("> **Not available:**") == 5  # as the page: consistency and KITTI too
     assert "| raiser | FAILS (1/1 failed) |" in md
     # the libraries behind the numbers, as the rows recorded them
     assert f"numpy {numpy.__version__}" in md and f"python {platform.python_version()}" in md

@@ -27,10 +27,10 @@ def _add(store, est, pert, seed, ate=None, status="done"):
 
 def test_the_declared_kinds_and_formats_are_the_constants():
     assert tables.TABLE_KINDS == tables.KINDS == ("calibration", "sync", "translation",
-                                                  "consistency")
+                                                  "consistency", "kitti")
     assert tables.FORMATS == ("md", "csv", "tex", "html", "csv-num")
     assert [k.name for k in kinds.DECLARED_KINDS] == list(tables.ROBUSTNESS_KINDS)
-    assert tables.TABLE_KINDS == (*tables.ROBUSTNESS_KINDS, tables.CONSISTENCY)
+    assert tables.TABLE_KINDS == (*tables.ROBUSTNESS_KINDS, tables.CONSISTENCY, tables.KITTI)
     assert tables.PERTURBATION_NAMES["sync"] == "camera-IMU time offset"
     assert tables.STANDARD_COLUMNS["translation"] == ()
 

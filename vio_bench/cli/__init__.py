@@ -231,8 +231,9 @@ def table(
     kind: Annotated[TableKind, typer.Argument(
         help="The metric against camera-IMU rotation error (calibration), time offset "
         "(sync) or extrinsic translation error (translation); or the mean NEES per "
-        "estimator and perturbation with its 95 % bounds (consistency; --metric does not "
-        "apply).")],
+        "estimator and perturbation with its 95 % bounds (consistency); or the KITTI "
+        "protocol's segment errors per estimator and length (kitti). --metric applies to "
+        "the first three.")],
     results: Annotated[Path, typer.Option(help="Results folder or .sqlite file.")]
     = DEFAULT_RESULTS,
     format: Annotated[TableFormat, typer.Option("--format", "-f", help="Output format; "
@@ -246,18 +247,28 @@ def table(
     precision: Annotated[int, typer.Option(help="Decimals.", min=0, max=9)] = 2,
     output: Annotated[Path | None, typer.Option("--output", "-o", help="Write to a file.",
                                                 show_default="stdout")] = None,
+    by_sequence: Annotated[bool, typer.Option(
+        "--by-sequence", help="kitti: a row per sequence as well.")] = False,
 ) -> None:
-    """Print a robustness table (mean ± std over seeds and sequences, FAILS) or the
-    consistency table from the store."""
+    """Print a robustness table (mean ± std over seeds and sequences, FAILS), the
+    consistency table or the KITTI table from the store."""
     with _bad_input():
+        from vio_bench.core.errors import ConfigError
         from vio_bench.reports.tables import (
             build_consistency_table,
+            build_kitti_table,
             build_table,
             render,
             render_consistency,
+            render_kitti,
         )
 
-        if kind is TableKind.CONSISTENCY:
+        if by_sequence and kind is not TableKind.KITTI:
+            raise ConfigError("--by-sequence is for the kitti table")
+        if kind is TableKind.KITTI:
+            text = render_kitti(build_kitti_table(results, dataset, by_sequence=by_sequence),
+                                format.value, precision)
+        elif kind is TableKind.CONSISTENCY:
             text = render_consistency(build_consistency_table(results, dataset),
                                       format.value, precision)
         else:
@@ -440,6 +451,10 @@ def train(
         "run --param reads them.")] = None,
     model: Annotated[list[str] | None, typer.Option(
         "--model", help="Model option KEY=VALUE, e.g. gyro_residual=false.")] = None,
+    resume: Annotated[Path | None, typer.Option(
+        help="Continue the vinet/vnet run in this folder from its last validation (the same "
+        "flags as the run it continues; instead of --out). A recipe continues when run "
+        "again.", show_default="start afresh")] = None,
 ) -> None:
     """Train the learned model (vinet, vnet), pretrain its encoder on optical flow (flow),
     or run a training recipe (--recipe)."""
@@ -447,6 +462,11 @@ def train(
     with _bad_input():
         from vio_bench.core.errors import ConfigError
 
+        if resume is not None:
+            if getattr(ctx.get_parameter_source("out"), "name", "") != "DEFAULT" \
+                    and Path(out) != Path(resume):
+                raise ConfigError("--resume DIR is the run's folder: drop --out")
+            out = resume
         if recipe is not None:
             extra = [("KIND" if key == "kind" else "--" + key.replace("_", "-"))
                      for key in ctx.params if key not in ("out", "recipe")
@@ -476,7 +496,7 @@ def train(
             train_duration=train_duration, val_duration=val_duration,
             init_encoder=None if init_encoder is None else str(init_encoder),
             init_weights=None if init_weights is None else str(init_weights))
-        result = train_stage(stage, out)
+        result = train_stage(stage, out, resume="no" if resume is None else "yes")
     if stage.kind == "flow":
         typer.echo(f"wrote {result.checkpoint} (validation EPE {result.best_val_epe_px:.3f} px)")
         return

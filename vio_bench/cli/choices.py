@@ -17,6 +17,7 @@ class TableKind(StrEnum):
     SYNC = "sync"
     TRANSLATION = "translation"
     CONSISTENCY = "consistency"
+    KITTI = "kitti"
 
 
 class TableFormat(StrEnum):

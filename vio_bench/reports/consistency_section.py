@@ -106,9 +106,10 @@ def trace_rows(items: list[ConsistencyItem]) -> list[list[str]]:
             for item in items if item.table is not None for row in item.table.rows]
 
 
-def section_html(c: ConsistencyItem) -> str:
+def section_html(c: Any) -> str:
     """The section on the report's web page: the table (marked for the page check) and its
-    files, or a placeholder."""
+    files, or a placeholder. ``c``: a :class:`ConsistencyItem` or an item of the same fields
+    (the KITTI section's)."""
     e = html.escape
     head = f'<section id="table-{e(c.key)}"><h3>{e(c.title)}</h3>'
     if c.table is None:
@@ -119,8 +120,8 @@ def section_html(c: ConsistencyItem) -> str:
             + f'<p class="files">Files: {links}</p></section>')
 
 
-def section_md(c: ConsistencyItem) -> list[str]:
-    """The section in the report's README, as lines."""
+def section_md(c: Any) -> list[str]:
+    """The section in the report's README, as lines (``c`` as in :func:`section_html`)."""
     if c.table is None:
         return [f"### {c.title}", "", f"> **Not available:** {c.missing}", ""]
     links = " · ".join(f"[{fmt}]({rel})" for fmt, rel in c.files.items())

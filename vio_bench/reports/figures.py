@@ -21,15 +21,24 @@ from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from vio_bench.core.errors import ConfigError, VioBenchError
+from vio_bench.core.errors import ConfigError
 from vio_bench.core.trajectory import Trajectory
 from vio_bench.reports.missing import MissingData
+from vio_bench.reports.stored import (  # noqa: F401  (re-exported)
+    GroundTruthFn,
+    GroundTruthLoader,
+    Rows,
+    is_kitti_like,
+    read_estimate,
+    segment_lengths,
+)
+from vio_bench.reports.stored import store_rows as _store_rows
 from vio_bench.reports.tables import Table, build_table, column_of
 from vio_bench.reports.training_logs import (  # noqa: F401  (re-exported)
     LOSS_KINDS,
@@ -41,53 +50,7 @@ from vio_bench.reports.training_logs import (  # noqa: F401  (re-exported)
 
 log = logging.getLogger(__name__)
 
-GroundTruthFn = Callable[[str, str], Trajectory]
-Rows = Sequence[Mapping[str, Any]]
 DPI = 120
-
-
-class GroundTruthLoader:
-    """Ground-truth trajectories ``T_W_I`` of the store's sequences, loaded once each.
-
-    Args:
-        datasets: a ``DatasetRegistry`` (default: the installed plugins).
-    """
-
-    def __init__(self, datasets: Any = None) -> None:
-        self.datasets = datasets
-        self._cache: dict[tuple[str, str], Trajectory] = {}
-
-    def __call__(self, dataset: str, sequence: str) -> Trajectory:
-        key = (dataset, sequence)
-        if key not in self._cache:
-            from vio_bench.datasets.resolve import load_sequence
-
-            seq = load_sequence(f"{dataset}/{sequence}", self.datasets)
-            self._cache[key] = seq.groundtruth.trajectory
-        return self._cache[key]
-
-
-# data access ------------------------------------------------------------------------------
-def _store_rows(store: Any, rows: Rows | None) -> tuple[Path, list[Mapping[str, Any]]]:
-    """The results folder and the rows to use (``rows`` or all of the store's)."""
-    from vio_bench.runner.store import ResultsStore
-
-    st = store if isinstance(store, ResultsStore) else ResultsStore(store, create=False)
-    return st.folder, list(st.rows() if rows is None else rows)
-
-
-def read_estimate(folder: Path, row: Mapping[str, Any]) -> Trajectory | None:
-    """The row's stored TUM trajectory, or ``None`` when it has none or it cannot be read."""
-    from vio_bench.datasets.tum import read_tum
-
-    rel = row.get("trajectory_path")
-    if not rel:
-        return None
-    try:
-        return read_tum(folder / rel)
-    except (VioBenchError, OSError) as exc:
-        log.warning("cannot read trajectory of job %s: %s", row.get("job_id"), exc)
-        return None
 
 
 def _covering(gt: Trajectory, estimates: list[Trajectory]) -> Trajectory:
@@ -359,33 +322,6 @@ def _store_path(store: Any) -> Path:
 
 
 # Fig. 6: KITTI-style segment errors -------------------------------------------------------
-def is_kitti_like(row: Mapping[str, Any]) -> bool:
-    """A run on a KITTI dataset or the simulator's ``kitti-like`` preset."""
-    return "kitti" in str(row.get("dataset", "")).lower() or "kitti" in str(
-        row.get("sequence", "")).lower()
-
-
-def segment_lengths(path_length_m: float) -> tuple[float, ...]:
-    """KITTI segment lengths for a path of this length, metres.
-
-    The devkit's 100, 200, …, 800 m when the path is at least 1000 m long; otherwise eight
-    multiples ``u, 2u, …, 8u`` of the largest step ``u`` from 1, 2, 2.5, 5 × 10^k with
-    ``8u <= 0.8 · path_length_m``, so the longest segment fits in the path with room for
-    several starts.
-
-    Raises:
-        MissingData: a path too short (< 1 cm) for any segment.
-    """
-    if path_length_m >= 1000.0:
-        return tuple(100.0 * k for k in range(1, 9))
-    limit = 0.8 * path_length_m / 8.0
-    if not limit >= 1e-3:
-        raise MissingData(f"path of {path_length_m:.3g} m is too short for segment errors")
-    exp = math.floor(math.log10(limit))
-    unit = max(m * 10.0**exp for m in (1.0, 2.0, 2.5, 5.0) if m * 10.0**exp <= limit * 1.000001)
-    return tuple(round(unit * k, 9) for k in range(1, 9))
-
-
 def kitti_segment_figure(
     store: Any,
     out_path: str | Path,
@@ -407,8 +343,7 @@ def kitti_segment_figure(
     Raises:
         MissingData: no such run, or no segment fits.
     """
-    from vio_bench.metrics import associate, kitti_segment_errors
-    from vio_bench.metrics.common import MetricError
+    from vio_bench.reports.tables.kitti import pooled_row, run_segments
 
     folder, all_rows = _store_rows(store, rows)
     chosen = [r for r in all_rows if r["status"] == "done" and r.get("trajectory_path")]
@@ -417,43 +352,21 @@ def kitti_segment_figure(
     if not chosen:
         raise MissingData("no finished unperturbed run on a KITTI-like sequence "
                           "(dataset 'kitti' or 'synthetic:kitti-like') with a stored trajectory")
-    gt_fn = groundtruth or GroundTruthLoader()
-    pairs = []
-    for r in chosen:
-        est = read_estimate(folder, r)
-        if est is None or len(est) < 2:
-            continue
-        try:
-            pair = associate(est, gt_fn(r["dataset"], r["sequence"]))
-        except MetricError as exc:
-            log.warning("job %s: %s", r["job_id"], exc)
-            continue
-        pairs.append((r["estimator"], pair))
-    if not pairs:
-        raise MissingData("no stored KITTI-like trajectory overlaps its ground truth")
-    lengths = tuple(lengths_m) if lengths_m else segment_lengths(
-        min(p.reference.path_length() for _, p in pairs))
-    pooled: dict[str, tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]]] = {}
-    for est, pair in pairs:
-        res = kitti_segment_errors(pair.estimate, pair.reference, lengths_m=lengths)
-        acc = pooled.setdefault(est, ([], [], []))
-        acc[0].append(res.segment_length_m)
-        acc[1].append(res.segment_t_pct)
-        acc[2].append(res.segment_r_deg_per_100m)
+    try:
+        runs, lengths, _ = run_segments(folder, chosen, groundtruth or GroundTruthLoader(),
+                                        lengths_m)
+    except ConfigError as exc:
+        raise MissingData(str(exc)) from None
+    pooled = {est: pooled_row(est, "none", None, [r for r in runs if r.estimator == est],
+                              lengths) for est in sorted({r.estimator for r in runs})}
     colors = estimator_colors(list(pooled))
     fig = _figure(10.0, 4.0)
     ax_t, ax_r = fig.subplots(1, 2)
     any_segment = False
-    for est in sorted(pooled):
-        seg_len, seg_t, seg_r = (np.concatenate(a) for a in pooled[est])
-        mt, mr = [], []
-        for L in lengths:
-            m = np.isclose(seg_len, L)
-            mt.append(seg_t[m].mean() if m.any() else np.nan)
-            mr.append(seg_r[m].mean() if m.any() else np.nan)
-        any_segment |= bool(np.isfinite(mt).any())
-        ax_t.plot(lengths, mt, marker="o", color=colors[est], label=est)
-        ax_r.plot(lengths, mr, marker="o", color=colors[est], label=est)
+    for est, row in pooled.items():
+        any_segment |= bool(np.isfinite(row.t_pct).any())
+        ax_t.plot(lengths, row.t_pct, marker="o", color=colors[est], label=est)
+        ax_r.plot(lengths, row.r_deg, marker="o", color=colors[est], label=est)
     if not any_segment:
         raise MissingData(f"no segment of {lengths[0]:g}–{lengths[-1]:g} m fits in the paths")
     unit = "m"
@@ -465,7 +378,7 @@ def kitti_segment_figure(
     ax_t.legend(fontsize=8)
     scaled = "" if tuple(lengths) == tuple(100.0 * k for k in range(1, 9)) else (
         f" (segments scaled to the path: {lengths[0]:g}–{lengths[-1]:g} m)")
-    fig.suptitle(f"KITTI-style segment errors, {len(pairs)} run(s){scaled}")
+    fig.suptitle(f"KITTI-style segment errors, {len(runs)} run(s){scaled}")
     return _save(fig, out_path, svg)
 
 

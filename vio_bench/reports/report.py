@@ -9,6 +9,8 @@ The folder (what ``vio-bench report`` writes)::
     tables/<kind>_robustness.{md,tex,csv}       its robustness summary
     tables/consistency.{md,tex,html,csv}        the NEES table, when some estimator reports
                                                 pose covariances
+    tables/kitti{,-by-sequence}.{md,tex,html,csv}   the KITTI segment errors, when runs on
+                                                KITTI-like sequences are in the store
     figures/*.png                               the figures
     provenance.csv        one line per (table cell, store row): job id (spec hash), run id,
                           status, sequence, seed, perturbation, metric value, failure
@@ -36,6 +38,7 @@ from typing import Any
 from vio_bench.core.errors import ConfigError, VioBenchError
 from vio_bench.reports import consistency_section as nees
 from vio_bench.reports import figures as figs
+from vio_bench.reports import kitti_section as kitti_sec
 from vio_bench.reports.summary import render_summary, summarise
 from vio_bench.reports.tables import (
     DECLARED_KINDS,
@@ -125,9 +128,10 @@ def report(
     figures = _figures(store, out, tables, training_logs, metric, datasets, svg)
     runs = store.runs()
     consistency = nees.consistency_items(store.path, out, TABLES_DIR)
-    cells = _provenance(out, tables, rows, runs, metric, consistency)
+    kitti = kitti_sec.kitti_items(store.path, out, TABLES_DIR, datasets)
+    cells = _provenance(out, tables, rows, runs, metric, consistency, kitti)
     context = {"store": str(results_dir), "rows": rows, "runs": runs, "metric": metric,
-               "n_cells": len(cells), "consistency": consistency}
+               "n_cells": len(cells), "consistency": consistency, "kitti": kitti}
     (out / "index.html").write_text(_html_page(context, tables, figures), encoding="utf-8")
     (out / "README.md").write_text(_markdown_page(context, tables, figures), encoding="utf-8")
     log.info("report of %s written to %s", store.path, out)
@@ -236,7 +240,8 @@ _PROV_COLUMNS = ("table", "estimator", "column", "job_id", "run_id", "status", "
 
 def _provenance(out: Path, tables: list[TableItem], rows: list[dict[str, Any]],
                 runs: list[dict[str, Any]], metric: str,
-                consistency: list[nees.ConsistencyItem]) -> list[dict[str, Any]]:
+                consistency: list[nees.ConsistencyItem],
+                kitti: list[kitti_sec.KittiItem]) -> list[dict[str, Any]]:
     by_id = {r["job_id"]: r for r in rows}
     cells, lines = [], []
     for item in tables:
@@ -261,8 +266,9 @@ def _provenance(out: Path, tables: list[TableItem], rows: list[dict[str, Any]],
                                   r.get("reason") or "", r.get("trajectory_path") or "",
                                   r.get("fingerprint") or r.get("estimator_version") or "",
                                   r.get("harness_fingerprint") or ""])
-    more_cells, more_lines = nees.provenance(consistency, by_id)
-    cells, lines = cells + more_cells, lines + more_lines
+    for more_cells, more_lines in (nees.provenance(consistency, by_id),
+                                   kitti_sec.provenance(kitti, by_id)):
+        cells, lines = cells + more_cells, lines + more_lines
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(_PROV_COLUMNS)
@@ -384,11 +390,16 @@ def _html_grid(grid: list[list[str]], cls: str = "") -> str:
     return "\n".join(out + ["</tbody></table>"])
 
 
+def _trace(tables: list[TableItem], ctx: dict[str, Any]) -> list[list[str]]:
+    return (_trace_grid(tables) + nees.trace_rows(ctx["consistency"])
+            + kitti_sec.trace_rows(ctx["kitti"]))
+
+
 def _html_page(ctx: dict[str, Any], tables: list[TableItem], figures: list[FigureItem]) -> str:
     e = html.escape
     n_img = sum(1 for f in figures if f.path)
     n_tab = sum(1 for t in tables if t.table is not None) + sum(
-        1 for c in ctx["consistency"] if c.table is not None)
+        1 for c in ctx["consistency"] + ctx["kitti"] if c.table is not None)
     body = [f'<h1>vio-bench report</h1><p class="meta">Results store <code>{e(ctx["store"])}'
             f'</code>; metric <code>{e(ctx["metric"])}</code>.</p>',
             "<nav><strong>Contents:</strong> <a href=\"#tables\">Tables</a> · "
@@ -408,7 +419,7 @@ def _html_page(ctx: dict[str, Any], tables: list[TableItem], figures: list[Figur
         links = " · ".join(f'<a href="{e(rel)}">{e(fmt)}</a>' for fmt, rel in t.files.items())
         body += [t.html.replace("<table ", '<table data-vb="table" ', 1),
                  t.summary_html, f'<p class="files">Files: {links}</p></section>']
-    body += [nees.section_html(c) for c in ctx["consistency"]]
+    body += [nees.section_html(c) for c in ctx["consistency"] + ctx["kitti"]]
     body.append('<h2 id="figures">Figures</h2>')
     for f in figures:
         body.append(f'<section id="fig-{e(f.key)}"><h3>{e(f.title)}</h3>')
@@ -425,7 +436,7 @@ def _html_page(ctx: dict[str, Any], tables: list[TableItem], figures: list[Figur
              "provenance.json</a> holds the runs and each cell's job ids.</p>",
              "<h3>Runs in the store</h3>", _html_grid(_runs_grid(ctx["runs"]), "runs"),
              f"<details><summary>Job ids per cell ({ctx['n_cells']} cells)</summary>",
-             _html_grid(_trace_grid(tables) + nees.trace_rows(ctx["consistency"]), "trace"),
+             _html_grid(_trace(tables, ctx), "trace"),
              "</details>",
              '<p id="vio-bench-check" data-status="pending" hidden></p>']
     return "\n".join([
@@ -462,7 +473,7 @@ def _markdown_page(ctx: dict[str, Any], tables: list[TableItem],
             continue
         links = " · ".join(f"[{fmt}]({rel})" for fmt, rel in t.files.items())
         md += [t.md, t.summary_md, f"Files: {links}", ""]
-    for c in ctx["consistency"]:
+    for c in ctx["consistency"] + ctx["kitti"]:
         md += nees.section_md(c)
     md += ["## Figures", ""]
     for f in figures:
@@ -478,6 +489,6 @@ def _markdown_page(ctx: dict[str, Any], tables: list[TableItem],
            "holds the runs and each cell's job ids.", "", "### Runs in the store", "",
            _md_grid(_runs_grid(ctx["runs"])), "",
            f"<details><summary>Job ids per cell ({ctx['n_cells']} cells)</summary>", "",
-           _md_grid(_trace_grid(tables) + nees.trace_rows(ctx["consistency"])), "",
+           _md_grid(_trace(tables, ctx)), "",
            "</details>", ""]
     return "\n".join(md)

@@ -12,6 +12,9 @@ The kinds (:mod:`.kinds`, one declaration each):
 - ``consistency``: not a robustness table; one row per estimator with pose covariances and
   per perturbation, the mean NEES of position and orientation with its 95 % bounds
   (:mod:`.consistency`).
+- ``kitti``: not a robustness table either; the KITTI odometry protocol's segment errors
+  (translation %, rotation deg/100 m) per estimator and segment length, from the stored
+  trajectories of the runs on KITTI-like sequences (:mod:`.kitti`).
 
 The pieces: :mod:`.kinds` (which perturbation is a column), :mod:`.query` (rows from the
 store, one per experiment), :mod:`.stats` (a cell's mean ± std, counts and FAILS rule),
@@ -31,6 +34,7 @@ from vio_bench.reports.tables.kinds import (
     BY_NAME,
     CONSISTENCY,
     DECLARED_KINDS,
+    KITTI,
     PERTURBATION_NAMES,
     ROBUSTNESS_KINDS,
     STANDARD_COLUMNS,
@@ -40,6 +44,7 @@ from vio_bench.reports.tables.kinds import (
     column_of,
     table_kind,
 )
+from vio_bench.reports.tables.kitti import KittiRow, KittiTable, build_kitti_table, render_kitti
 from vio_bench.reports.tables.query import build_table, table_datasets
 from vio_bench.reports.tables.render import FORMATS, render, tex_escape
 from vio_bench.reports.tables.stats import FAILS, MISSING, Cell
@@ -55,6 +60,7 @@ __all__ = [
     "FAILS",
     "FORMATS",
     "KINDS",
+    "KITTI",
     "MISSING",
     "PERTURBATION_NAMES",
     "ROBUSTNESS_KINDS",
@@ -64,9 +70,12 @@ __all__ = [
     "Column",
     "ConsistencyRow",
     "ConsistencyTable",
+    "KittiRow",
+    "KittiTable",
     "Table",
     "TableKind",
     "build_consistency_table",
+    "build_kitti_table",
     "build_table",
     "column_of",
     "consistency_datasets",
@@ -74,6 +83,7 @@ __all__ = [
     "nees_bounds",
     "render",
     "render_consistency",
+    "render_kitti",
     "table_datasets",
     "table_kind",
     "tex_escape",

@@ -132,7 +132,7 @@ class ConsistencyTable:
         return text
 
 
-def _cell_key(perturbation: str) -> tuple[str, tuple]:
+def perturbation_key(perturbation: str) -> tuple[str, tuple]:
     """The perturbation as shown and its sort key (unperturbed first, then by kind and size)."""
     from vio_bench import perturb
 
@@ -195,7 +195,7 @@ def build_consistency_table(store_path: str | Path,
     for r in rows:
         if r["estimator"] not in with_cov:
             continue
-        key, sort = _cell_key(r["perturbation"])
+        key, sort = perturbation_key(r["perturbation"])
         order[key] = sort
         groups.setdefault((r["estimator"], key), []).append(r)
     out, used = [], []

@@ -130,8 +130,12 @@ ROBUSTNESS_KINDS: tuple[str, ...] = tuple(BY_NAME)
 #: declaration.
 CONSISTENCY = "consistency"
 
+#: The KITTI table (segment errors per estimator and length,
+#: :mod:`~vio_bench.reports.tables.kitti`): of another shape too.
+KITTI = "kitti"
+
 #: Every table's name, e.g. for a command line's choices.
-TABLE_KINDS: tuple[str, ...] = (*ROBUSTNESS_KINDS, CONSISTENCY)
+TABLE_KINDS: tuple[str, ...] = (*ROBUSTNESS_KINDS, CONSISTENCY, KITTI)
 
 #: Perturbation specs of the paper-style layout of each kind (shown even when not run).
 STANDARD_COLUMNS: dict[str, tuple[str, ...]] = {k.name: k.standard for k in DECLARED_KINDS}
@@ -149,6 +153,9 @@ def table_kind(name: str) -> TableKind:
     if name == CONSISTENCY:
         raise ConfigError("the consistency table is not a robustness table: build it with "
                           "build_consistency_table")
+    if name == KITTI:
+        raise ConfigError("the KITTI table is not a robustness table: build it with "
+                          "build_kitti_table")
     try:
         return BY_NAME[name]
     except KeyError:
