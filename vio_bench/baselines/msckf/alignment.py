@@ -141,7 +141,7 @@ class RotationAligner:
         t_b = np.array([p[1] for p in pairs])
         rv_c = np.stack([p[2] for p in pairs])
         keep = np.ones(len(t_a), bool)
-        for _ in range(2):  # fit, drop outlier pairs, fit again
+        for attempt in range(3):  # fit, drop outlier pairs, fit again (at most twice)
             g = self.grid[:, None]
             rv_i = self._gyro_rotvecs(t_a[keep] - g, t_b[keep] - g)
             Rs = kabsch(rv_i, np.broadcast_to(rv_c[keep], rv_i.shape))
@@ -154,8 +154,8 @@ class RotationAligner:
             r = np.linalg.norm(res[j], axis=1)
             limit = max(3.0 * float(np.median(r)), np.radians(0.05))
             outliers = np.flatnonzero(keep)[r > limit]
-            if outliers.size == 0:
-                break
+            if outliers.size == 0 or attempt == 2:
+                break  # the fit above is of the pairs kept
             keep[outliers] = False
             if keep.sum() < self.min_pairs:
                 return None

@@ -124,7 +124,7 @@ class MsckfCalib(Msckf):
     """``msckf`` that also estimates the camera-IMU extrinsic and time offset online."""
 
     name = "msckf-calib"
-    version = "1.1.0"
+    version = "1.1.1"
     calibrates = True
 
 
