@@ -5,8 +5,10 @@ elsewhere and has nothing to run) on the default synthetic test sequences, with 
 
 - calibration sweep: camera-IMU rotation error 0, 5, 10, 15°;
 - sync sweep: camera time offset 0, 5, 10, 20, 50, 100 ms, and ``unsync``;
-- unperturbed runs on the ``kitti-like`` test sequences, for the KITTI segment-error figure
-  (one seed by default, ``--kitti-seeds``; ``--no-kitti`` skips them).
+- runs on the ``kitti-like`` test sequences for the KITTI table and figure (one seed by
+  default, ``--kitti-seeds``; ``--no-kitti`` skips them): every estimator unperturbed, and the
+  tightly coupled ones (``--kitti-sync-estimators``) with KITTI's camera-IMU timing as well
+  (the ``kitti-sync`` preset), to see whether the paper's "could not run OK-VIS" holds.
 
 The 0° and 0 ms cells are the same unperturbed jobs (``none``), run once and shared by both
 tables. Everything goes through ``vio_bench.runner.run_sweep`` into one results store, so an
@@ -19,7 +21,8 @@ Usage::
 
     python benchmarks/reference_run.py [--results vio-bench-results/reference]
         [--out reports] [--seeds 3] [--jobs N] [--estimators a,b] [--timeout 3600]
-        [--training-logs DIR] [--kitti-seeds 1] [--no-kitti] [--check]
+        [--training-logs DIR] [--kitti-seeds 1] [--no-kitti]
+        [--kitti-sync-estimators a,b] [--check]
 
 The training-curve figure reads ``benchmarks/training-curves/`` (the shipped VINet run and
 its ``--loss f2f|se3`` counterparts) unless ``--training-logs`` names another folder.
@@ -43,6 +46,8 @@ log = logging.getLogger("reference_run")
 ROT_DEG = (5, 10, 15)
 DT_MS = (5, 10, 20, 50, 100)
 KITTI_DATASET = "synthetic:kitti-like"
+KITTI_SYNC = "kitti-sync"
+KITTI_SYNC_ESTIMATORS = ("ekf-weiss", "gtsam-vio", "gtsam-vio-calib", "msckf", "msckf-calib")
 EXCLUDED = ("external",)
 TRAINING_CURVES = Path(__file__).resolve().parent / "training-curves"
 
@@ -127,6 +132,7 @@ def reference_run(
     unsync: bool = True,
     kitti_dataset: str | None = KITTI_DATASET,
     kitti_seeds: int = 1,
+    kitti_sync_estimators: Sequence[str] = KITTI_SYNC_ESTIMATORS,
     jobs: int | None = None,
     timeout_s: float = DEFAULT_TIMEOUT_S,
     training_logs: str | Path | None = None,
@@ -145,7 +151,9 @@ def reference_run(
         seeds: seeds per job (>= 3 for the reference numbers).
         rot_deg, dt_ms, unsync: the non-zero sizes of the two sweeps (0 is ``none``).
         kitti_dataset: dataset of the unperturbed KITTI-like runs (``None``: none).
-        kitti_seeds: seeds of those runs (they feed a figure, not a table).
+        kitti_seeds: seeds of those runs.
+        kitti_sync_estimators: the estimators also run there with ``kitti-sync`` (those of
+            them that are in the run).
         jobs, timeout_s: as :func:`vio_bench.runner.run_sweep`.
         training_logs: CSV training logs for the training-curve figure.
         estimator_registry, dataset_registry: registries instead of the installed plugins.
@@ -169,8 +177,11 @@ def reference_run(
                           perturb=perturb, sweeps=sweeps, **common)
             ids += s.job_ids
         if kitti_dataset:
-            ids += run_sweep(dataset=kitti_dataset, estimators=[name],
-                             **{**common, "seeds": kitti_seeds}).job_ids
+            kitti = {**common, "seeds": kitti_seeds}
+            ids += run_sweep(dataset=kitti_dataset, estimators=[name], **kitti).job_ids
+            if name in kitti_sync_estimators:
+                ids += run_sweep(dataset=kitti_dataset, estimators=[name], perturb=KITTI_SYNC,
+                                 **kitti).job_ids
         walls[name] = time.perf_counter() - t0
         job_ids[name] = ids
         log.info("%s: %d jobs in %.1f s", name, len(ids), walls[name])
@@ -211,6 +222,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--training-logs", default=None)
     ap.add_argument("--kitti-seeds", type=int, default=1)
     ap.add_argument("--no-kitti", action="store_true")
+    ap.add_argument("--kitti-sync-estimators", default=",".join(KITTI_SYNC_ESTIMATORS),
+                    help="comma-separated: also run on kitti-like with kitti-sync")
     ap.add_argument("--check", action="store_true", help="check the page in headless Chromium")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
@@ -219,7 +232,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         estimators=[e for e in args.estimators.split(",") if e] or None, seeds=args.seeds,
         jobs=args.jobs, timeout_s=args.timeout,
         training_logs=args.training_logs or (TRAINING_CURVES if TRAINING_CURVES.is_dir() else None),
-        kitti_dataset=None if args.no_kitti else KITTI_DATASET, kitti_seeds=args.kitti_seeds)
+        kitti_dataset=None if args.no_kitti else KITTI_DATASET, kitti_seeds=args.kitti_seeds,
+        kitti_sync_estimators=[e for e in args.kitti_sync_estimators.split(",") if e])
     print(run.markdown())
     print(f"report: {run.index_html}")
     if args.check:

@@ -131,3 +131,12 @@ def test_empty_spec_draws_identity():
     d = draw(parse("none"), 0)
     assert np.array_equal(d.R_I_S, np.eye(3)) and not d.p_I_S.any() and d.camera_dt_ns == 0
     assert d.as_dict() == {}
+
+
+def test_the_kitti_sync_preset_draws_a_signed_offset_in_its_range_and_no_drift():
+    d = [draw("kitti-sync", seed) for seed in range(40)]
+    offsets = np.array([x.unsync_offset_ns for x in d])
+    assert np.all((np.abs(offsets) >= 5_000_000) & (np.abs(offsets) <= 20_000_000))
+    assert (offsets > 0).any() and (offsets < 0).any()
+    assert all(x.unsync_drift_ppm == 0.0 for x in d)
+    assert d[0].as_dict()["unsync"]["jitter_std_ns"] == 1_000_000

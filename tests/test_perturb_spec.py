@@ -334,3 +334,23 @@ def test_sample_is_deterministic_per_seed():
     aug = "rot=0:20deg,trans=0:5cm:p=0.5"
     assert sample(aug, 3) == sample(aug, 3)
     assert [sample(aug, s) for s in range(5)] != [sample(aug, 3)] * 5
+
+
+def test_the_kitti_sync_preset_is_its_expansion():
+    from vio_bench.perturb import PRESETS, preset_name
+
+    spec = parse("kitti-sync")
+    assert spec == parse(PRESETS["kitti-sync"])
+    u = spec.unsync
+    assert (u.offset_lo_ns, u.offset_hi_ns) == (5_000_000, 20_000_000)
+    assert (u.drift_lo_ppm, u.drift_hi_ppm, u.jitter_ns) == (0.0, 0.0, 1_000_000)
+    assert preset_name("kitti-sync") == "kitti-sync" == preset_name(spec.canonical())
+    assert preset_name("unsync") is None and preset_name("none") is None
+    assert parse("KITTI-Sync, rot=5deg").canonical() == "rot=5deg," + spec.canonical()
+    assert expand_sweep("kitti-sync") == [spec.canonical()]
+    for bad in ("kitti-sync:jitter=2ms", "kitti-sync=1"):
+        with pytest.raises(PerturbSpecError, match="preset 'kitti-sync' takes no value"):
+            parse(bad)
+    with pytest.raises(PerturbSpecError, match="appears twice"):
+        parse("kitti-sync,unsync")
+    assert "kitti-sync" in ACCEPTED_HELP

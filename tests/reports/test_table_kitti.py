@@ -103,6 +103,32 @@ def test_by_sequence_and_the_formats(kitti_store):
         render_kitti(t, "pdf")
 
 
+def test_kitti_sync_runs_are_rows_of_their_own_and_dashed_lines_of_the_figure(
+        kitti_store, tmp_path, monkeypatch):
+    from vio_bench import perturb
+    from vio_bench.reports import figures as figs
+
+    path, gt_fn, gt = kitti_store
+    store = ResultsStore(path)
+    sync = perturb.canonical("kitti-sync")
+    for seq, g in gt.items():  # the same estimator, worse (5 % scale) under KITTI's timing
+        rel = f"trajectories/scaled-sync-{seq}.tum"
+        write_tum(tmp_path / "res" / rel, _scaled(g, 1.05))
+        store.record(ResultRow(JobSpec(DATASET, seq, "scaled", {}, sync, 0), "done",
+                               metrics={"ate_posyaw": 0.0}, trajectory_path=rel))
+    store.record(ResultRow(JobSpec(DATASET, "00", "scaled", {}, "dt=5ms", 0), "done",
+                           metrics={"ate_posyaw": 0.0}, trajectory_path=rel))
+    t = build_kitti_table(path, groundtruth=gt_fn)
+    rows = {(r.estimator, r.perturbation): r for r in t.rows}
+    assert {("scaled", "none"), ("scaled", "kitti-sync"), ("scaled", "dt=5ms")} <= set(rows)
+    assert 4.7 < rows["scaled", "kitti-sync"].t_avg < 5.0
+    drawn = {}
+    monkeypatch.setattr(figs, "_save", lambda fig, out, svg: drawn.setdefault("fig", fig))
+    figs.kitti_segment_figure(path, tmp_path / "k.png", groundtruth=gt_fn)
+    lines = {ln.get_label(): ln.get_linestyle() for ln in drawn["fig"].axes[0].get_lines()}
+    assert lines == {"drift": "-", "scaled": "-", "scaled (kitti-sync)": "--"}  # no dt=5ms
+
+
 def test_short_paths_scale_the_lengths_and_no_kitti_run_is_an_error(kitti_store, tmp_path):
     path, _, _ = kitti_store
     short = {"00": _drive(300), "01": _drive(400)}

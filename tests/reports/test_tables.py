@@ -129,6 +129,9 @@ def test_column_of():
     assert column_of("calibration", "trans=1cm") is None
     assert column_of("sync", "dt=-2.5ms").label() == "-2.5 ms"
     assert column_of("sync", "dt=5ms,unsync") is None
+    assert column_of("sync", "unsync").label() == "unsync"
+    assert column_of("sync", "kitti-sync").label() == "kitti-sync"  # a preset keeps its name
+    assert column_of("sync", "unsync:jitter=1ms").label() == "unsync"
 
 
 def test_tex_escape():

@@ -14,6 +14,7 @@ Syntax (whitespace ignored, case-insensitive)::
     focal=PERCENT%                            true focal lengths differ by PERCENT
     pp=PIXELSpx                               true principal point PIXELS away
     image-noise=SIGMA                         additive Gaussian image noise, grey levels
+    kitti-sync                                a preset: KITTI's timing, an unsync (PRESETS)
 
 Quantities with a physical unit must be written with one (``rot=10`` is an error). Each kind
 appears at most once. The canonical text orders items alphabetically by key, writes each
@@ -35,7 +36,8 @@ ACCEPTED_HELP = (
     ", ".join(cls.HELP for cls in (kd.RotationError, kd.TranslationError, kd.TimeOffset,
                                    kd.Unsync, kd.ImuNoiseScale, kd.FrameDrop, kd.FocalError,
                                    kd.PrincipalPointError, kd.ImageNoise))
-    + ", or none; items joined by commas, units required"
+    + ", a preset (" + ", ".join(kd.PRESETS) + "), or none; items joined by commas, units "
+    "required"
 )
 
 
@@ -151,6 +153,12 @@ def parse_item(raw: sx.RawItem, spec: str) -> tuple[str, Any]:
     """Interpret one split item; errors are re-raised in the one-line format."""
     if raw.key == "none":
         raise sx.spec_error("'none' cannot be combined with other items", spec, ACCEPTED_HELP)
+    if raw.key in kd.PRESETS:
+        expansion = kd.PRESETS[raw.key]
+        if raw.value is not None or raw.options:
+            raise sx.spec_error(f"the preset '{raw.key}' takes no value or options; to change "
+                                f"them, write its expansion '{expansion}'", spec, ACCEPTED_HELP)
+        return parse_item(sx.split_items(expansion, ACCEPTED_HELP)[0], spec)
     cls = kd.KINDS.get(raw.key)
     if cls is None:
         raise sx.spec_error(f"unknown perturbation '{raw.key}'", spec, ACCEPTED_HELP)
@@ -173,6 +181,13 @@ def parse_item(raw: sx.RawItem, spec: str) -> tuple[str, Any]:
         return raw.key, cls.from_text(raw.value, opts)
     except PerturbSpecError as exc:
         raise sx.spec_error(str(exc), spec, ACCEPTED_HELP) from None
+
+
+def preset_name(spec: str | PerturbationSpec) -> str | None:
+    """The preset whose expansion ``spec`` is (``"kitti-sync"``), or ``None``."""
+    text = parse(spec).canonical()
+    return next((name for name, expansion in kd.PRESETS.items()
+                 if parse(expansion).canonical() == text), None)
 
 
 def canonical(spec: str | PerturbationSpec) -> str:

@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from vio_bench import perturb
 from vio_bench.core.errors import ConfigError
 from vio_bench.core.trajectory import Trajectory
 from vio_bench.reports.missing import MissingData
@@ -40,6 +41,7 @@ from vio_bench.reports.stored import (  # noqa: F401  (re-exported)
 )
 from vio_bench.reports.stored import store_rows as _store_rows
 from vio_bench.reports.tables import Table, build_table, column_of
+from vio_bench.reports.tables.consistency import UNPERTURBED
 from vio_bench.reports.training_logs import (  # noqa: F401  (re-exported)
     LOSS_KINDS,
     X_COLUMNS,
@@ -322,6 +324,8 @@ def _store_path(store: Any) -> Path:
 
 
 # Fig. 6: KITTI-style segment errors -------------------------------------------------------
+KITTI_SYNC = "kitti-sync"  # the preset of KITTI's camera-IMU timing, drawn dashed
+
 def kitti_segment_figure(
     store: Any,
     out_path: str | Path,
@@ -333,7 +337,8 @@ def kitti_segment_figure(
 ) -> Path:
     """Translation (%) and rotation (deg/100 m) error against segment length, per estimator.
 
-    Uses the done, unperturbed runs on KITTI-like sequences (:func:`is_kitti_like`) unless
+    Uses the done runs on KITTI-like sequences (:func:`is_kitti_like`), unperturbed or with
+    KITTI's timing (the ``kitti-sync`` preset, dashed, "ESTIMATOR (kitti-sync)"), unless
     ``rows`` are given; errors are computed with
     :func:`vio_bench.metrics.kitti_segment_errors` from the stored trajectories against the
     ground truth interpolated at their stamps, and pooled over every segment of every run of
@@ -348,7 +353,8 @@ def kitti_segment_figure(
     folder, all_rows = _store_rows(store, rows)
     chosen = [r for r in all_rows if r["status"] == "done" and r.get("trajectory_path")]
     if rows is None:
-        chosen = [r for r in chosen if r["perturbation"] == "none" and is_kitti_like(r)]
+        chosen = [r for r in chosen if is_kitti_like(r) and (
+            r["perturbation"] == "none" or perturb.preset_name(r["perturbation"]) == KITTI_SYNC)]
     if not chosen:
         raise MissingData("no finished unperturbed run on a KITTI-like sequence "
                           "(dataset 'kitti' or 'synthetic:kitti-like') with a stored trajectory")
@@ -357,16 +363,20 @@ def kitti_segment_figure(
                                         lengths_m)
     except ConfigError as exc:
         raise MissingData(str(exc)) from None
-    pooled = {est: pooled_row(est, "none", None, [r for r in runs if r.estimator == est],
-                              lengths) for est in sorted({r.estimator for r in runs})}
-    colors = estimator_colors(list(pooled))
+    lines = sorted({(r.estimator, r.perturbation) for r in runs},
+                   key=lambda k: (k[0], k[1] != UNPERTURBED))
+    colors = estimator_colors(sorted({est for est, _ in lines}))
     fig = _figure(10.0, 4.0)
     ax_t, ax_r = fig.subplots(1, 2)
     any_segment = False
-    for est, row in pooled.items():
+    for est, pert in lines:
+        row = pooled_row(est, pert, None, [r for r in runs if (r.estimator, r.perturbation)
+                                           == (est, pert)], lengths)
         any_segment |= bool(np.isfinite(row.t_pct).any())
-        ax_t.plot(lengths, row.t_pct, marker="o", color=colors[est], label=est)
-        ax_r.plot(lengths, row.r_deg, marker="o", color=colors[est], label=est)
+        style = dict(marker="o", color=colors[est], ls="-" if pert == UNPERTURBED else "--",
+                     label=est if pert == UNPERTURBED else f"{est} ({pert})")
+        ax_t.plot(lengths, row.t_pct, **style)
+        ax_r.plot(lengths, row.r_deg, **style)
     if not any_segment:
         raise MissingData(f"no segment of {lengths[0]:g}–{lengths[-1]:g} m fits in the paths")
     unit = "m"

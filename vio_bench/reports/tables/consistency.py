@@ -133,14 +133,15 @@ class ConsistencyTable:
 
 
 def perturbation_key(perturbation: str) -> tuple[str, tuple]:
-    """The perturbation as shown and its sort key (unperturbed first, then by kind and size)."""
+    """The perturbation as shown (a preset by its name: ``kitti-sync``) and its sort key
+    (unperturbed first, then by kind and size)."""
     from vio_bench import perturb
 
     spec = perturb.parse(perturbation)
     sizes = [spec.magnitude(k) for k in spec.kinds]
     if all(s == 0.0 for s in sizes):  # also true for none (no kinds)
         return UNPERTURBED, ()
-    return spec.canonical(), tuple((k, math.inf if s is None else s)
+    return perturb.preset_name(spec) or spec.canonical(), tuple((k, math.inf if s is None else s)
                                    for k, s in zip(spec.kinds, sizes, strict=True))
 
 

@@ -94,8 +94,8 @@ class TableKind:
         if kinds <= {self.field}:
             v = round(self.scale * (spec.magnitude(self.field) or 0.0), 6)
             return Column(f"{self.field}={size_text(v)}", v, self.unit)
-        if len(kinds) == 1 and kinds <= set(self.unsized):
-            return Column(kinds.pop(), None, "")
+        if len(kinds) == 1 and kinds <= set(self.unsized):  # a preset is a column of its own
+            return Column(perturb.preset_name(spec) or kinds.pop(), None, "")
         return None
 
     @property
