@@ -301,6 +301,33 @@ def test_calibrating_filter_estimates_the_rotation_error_and_the_offset():
     assert ate < 0.5 * evaluate(fixed, seq.groundtruth)["ate_posyaw"], ate
 
 
+def test_a_filter_broken_before_the_alignment_gives_way_to_the_aligned_one(monkeypatch):
+    """The first filter, on a calibration far off, may fail before the aligner answers: the
+    run goes on tracking for the aligner and the aligned filter takes over; without the
+    alignment the failure ends the run."""
+    from vio_bench.baselines.msckf import estimator as mod
+    from vio_bench.core.errors import EstimatorFailure
+    from vio_bench.perturb import apply
+
+    seq = apply(_short(seed=6, duration_s=12.0), "rot=10deg", 0)
+    check = mod._Run._check_state
+
+    def fails_unaligned(self):
+        if self.alignment is None and len(self.feature_counts) >= 8:
+            raise EstimatorFailure("diverged: a stand-in failure of the unaligned filter")
+        check(self)
+
+    monkeypatch.setattr(mod._Run, "_check_state", fails_unaligned)
+    est = MsckfCalib().run(seq, {})
+    assert est.extras["aligned"]
+    assert len(est.trajectory) == len(seq.camera)  # a pose per frame: none lost in the gap
+    ex = est.extras
+    assert ex["align_rot_change_deg"] == pytest.approx(10.0, abs=3 * ex["align_sigma_rot_deg"])
+    assert ex["calib_rot_change_deg"] == pytest.approx(10.0, abs=1.5)
+    with pytest.raises(EstimatorFailure, match="stand-in failure"):
+        MsckfCalib().run(seq, {"align": False})
+
+
 def _standing_still(duration_s: float = 3.0):
     """A simulated room seen by a camera that does not move: its first frame repeated, the
     IMU reading gravity alone, the ground truth constant (noise-free IMU)."""

@@ -124,7 +124,7 @@ class MsckfCalib(Msckf):
     """``msckf`` that also estimates the camera-IMU extrinsic and time offset online."""
 
     name = "msckf-calib"
-    version = "1.1.1"
+    version = "1.1.2"  # 1.1.2: a filter failing before the alignment gives way to the aligned one
     calibrates = True
 
 
@@ -162,7 +162,10 @@ class _Run:
     With ``align`` (``msckf-calib``) the run keeps its events and tracked frames until the
     :class:`~vio_bench.baselines.msckf.alignment.RotationAligner` answers; then it restarts
     the filter from the aligned calibration and replays them. Poses already reported stay as
-    they were, so every pose still uses data up to its stamp only.
+    they were, so every pose still uses data up to its stamp only. A filter that fails before
+    the aligner answers (a large calibration error breaks it early) stops reporting; the
+    frames are still tracked for the aligner, and the restart takes over. The failure stands
+    when the aligner gives up.
     """
 
     def __init__(self, est: Msckf, seq: Sequence, merged: dict[str, Any]) -> None:
@@ -189,6 +192,7 @@ class _Run:
         self.cached: dict[int, TrackedFrame] = {}
         self.alignment: Alignment | None = None
         self.pending: Alignment | None = None
+        self.broken: EstimatorFailure | None = None  # the first filter's failure, pre-alignment
         self._start_filter(None)
 
     def _start_filter(self, al: Alignment | None) -> None:
@@ -237,10 +241,35 @@ class _Run:
                 self.history.append(ev)
                 if isinstance(ev, ImuEvent):
                     self.aligner.add_imu(ev.t_ns, ev.gyro)
-            self._feed(ev)
+            if self.broken is None:
+                try:
+                    self._feed(ev)
+                except EstimatorFailure as exc:
+                    if self.aligner is None:
+                        raise
+                    self.broken = exc
+                    log.debug("msckf-calib: the filter failed before the alignment: %s", exc)
+            elif isinstance(ev, FrameEvent):
+                self._track_for_aligner(ev)
             if self.pending is not None:
                 self._restart()
+        if self.broken is not None:
+            raise self.broken
         return self.out.estimate(self._extras(), self.timing)
+
+    def _track_for_aligner(self, ev: FrameEvent) -> None:
+        """With the first filter broken: track the frame for the aligner only (no gyro hint);
+        when the aligner gives up, the failure stands."""
+        if ev.index in self.cached:
+            return
+        tic = time.perf_counter()
+        frame = self.tracker.track(ev.image(), self._image_time(ev.t_ns, clamp=False),
+                                   ev.index)
+        self.timing["frontend"] += time.perf_counter() - tic
+        self._listen(ev, frame)
+        if self.aligner is None:
+            assert self.broken is not None
+            raise self.broken
 
     def _feed(self, ev: ImuEvent | FrameEvent) -> None:
         """Hand one event to the filter or the agenda, then work off what is due."""
@@ -265,7 +294,7 @@ class _Run:
         """Start again from the aligned calibration and replay the events so far."""
         tic = time.perf_counter()
         self.alignment, self.pending = self.pending, None
-        self.aligner = None
+        self.aligner, self.broken = None, None
         events, self.history = self.history, []
         self._start_filter(self.alignment)
         for ev in events:
