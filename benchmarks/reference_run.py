@@ -8,7 +8,8 @@ elsewhere and has nothing to run) on the default synthetic test sequences, with 
 - runs on the ``kitti-like`` test sequences for the KITTI table and figure (one seed by
   default, ``--kitti-seeds``; ``--no-kitti`` skips them): every estimator unperturbed, and the
   tightly coupled ones (``--kitti-sync-estimators``) with KITTI's camera-IMU timing as well
-  (the ``kitti-sync`` preset), to see whether the paper's "could not run OK-VIS" holds.
+  (the ``kitti-sync`` preset), to see whether the paper's "could not run OK-VIS" holds;
+  the street models (``--street-estimators``, trained for ``kitti-like``) run there only.
 
 The 0° and 0 ms cells are the same unperturbed jobs (``none``), run once and shared by both
 tables. Everything goes through ``vio_bench.runner.run_sweep`` into one results store, so an
@@ -22,7 +23,7 @@ Usage::
     python benchmarks/reference_run.py [--results vio-bench-results/reference]
         [--out reports] [--seeds 3] [--jobs N] [--estimators a,b] [--timeout 3600]
         [--training-logs DIR] [--kitti-seeds 1] [--no-kitti]
-        [--kitti-sync-estimators a,b] [--check]
+        [--kitti-sync-estimators a,b] [--street-estimators a,b] [--check]
 
 The training-curve figure reads ``benchmarks/training-curves/`` (the shipped VINet run and
 its ``--loss f2f|se3`` counterparts) unless ``--training-logs`` names another folder.
@@ -47,7 +48,9 @@ ROT_DEG = (5, 10, 15)
 DT_MS = (5, 10, 20, 50, 100)
 KITTI_DATASET = "synthetic:kitti-like"
 KITTI_SYNC = "kitti-sync"
-KITTI_SYNC_ESTIMATORS = ("ekf-weiss", "gtsam-vio", "gtsam-vio-calib", "msckf", "msckf-calib")
+KITTI_SYNC_ESTIMATORS = ("ekf-weiss", "gtsam-vio", "gtsam-vio-calib", "msckf", "msckf-calib",
+                         "vinet-kitti")
+STREET_ESTIMATORS = ("vinet-kitti", "vnet-kitti")
 EXCLUDED = ("external",)
 TRAINING_CURVES = Path(__file__).resolve().parent / "training-curves"
 
@@ -133,6 +136,7 @@ def reference_run(
     kitti_dataset: str | None = KITTI_DATASET,
     kitti_seeds: int = 1,
     kitti_sync_estimators: Sequence[str] = KITTI_SYNC_ESTIMATORS,
+    street_estimators: Sequence[str] = STREET_ESTIMATORS,
     jobs: int | None = None,
     timeout_s: float = DEFAULT_TIMEOUT_S,
     training_logs: str | Path | None = None,
@@ -154,6 +158,8 @@ def reference_run(
         kitti_seeds: seeds of those runs.
         kitti_sync_estimators: the estimators also run there with ``kitti-sync`` (those of
             them that are in the run).
+        street_estimators: estimators run on ``kitti_dataset`` only (and added to the default
+            list when registered).
         jobs, timeout_s: as :func:`vio_bench.runner.run_sweep`.
         training_logs: CSV training logs for the training-curve figure.
         estimator_registry, dataset_registry: registries instead of the installed plugins.
@@ -163,6 +169,9 @@ def reference_run(
 
     est_reg = estimator_registry or registry.default_estimators()
     names = list(estimators or []) or [n for n in est_reg.default_names() if n not in exclude]
+    if not estimators:  # the street models do not run by default: add them
+        names += [n for n in street_estimators if n in est_reg and n not in names]
+    streets = {n for n in names if n in street_estimators}
     common = dict(seeds=seeds, results=results, jobs=jobs, timeout_s=timeout_s,
                   estimator_registry=estimator_registry, dataset_registry=dataset_registry,
                   progress=progress)
@@ -172,7 +181,8 @@ def reference_run(
     for name in names:
         t0 = time.perf_counter()
         ids: list[str] = []
-        for perturb, sweeps in perturbation_groups(rot_deg, dt_ms, unsync):
+        for perturb, sweeps in perturbation_groups(rot_deg, dt_ms, unsync) \
+                if name not in streets else ():
             s = run_sweep(dataset=dataset, sequences=sequences, estimators=[name],
                           perturb=perturb, sweeps=sweeps, **common)
             ids += s.job_ids
@@ -224,6 +234,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--no-kitti", action="store_true")
     ap.add_argument("--kitti-sync-estimators", default=",".join(KITTI_SYNC_ESTIMATORS),
                     help="comma-separated: also run on kitti-like with kitti-sync")
+    ap.add_argument("--street-estimators", default=",".join(STREET_ESTIMATORS),
+                    help="comma-separated: run on kitti-like only")
     ap.add_argument("--check", action="store_true", help="check the page in headless Chromium")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
@@ -233,7 +245,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         jobs=args.jobs, timeout_s=args.timeout,
         training_logs=args.training_logs or (TRAINING_CURVES if TRAINING_CURVES.is_dir() else None),
         kitti_dataset=None if args.no_kitti else KITTI_DATASET, kitti_seeds=args.kitti_seeds,
-        kitti_sync_estimators=[e for e in args.kitti_sync_estimators.split(",") if e])
+        kitti_sync_estimators=[e for e in args.kitti_sync_estimators.split(",") if e],
+        street_estimators=[e for e in args.street_estimators.split(",") if e])
     print(run.markdown())
     print(f"report: {run.index_html}")
     if args.check:

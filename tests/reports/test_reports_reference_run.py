@@ -65,7 +65,7 @@ def test_reference_run_on_doubles(ref, tmp_path):
     assert len(ResultsStore(tmp_path / "res").rows()) == 16
 
 
-def test_the_kitti_runs_add_kitti_sync_for_the_named_estimators(ref, tmp_path):
+def test_the_kitti_runs_add_kitti_sync_and_the_street_models_run_there_only(ref, tmp_path):
     import runner_doubles as doubles
 
     from vio_bench.perturb import canonical
@@ -73,15 +73,17 @@ def test_the_kitti_runs_add_kitti_sync_for_the_named_estimators(ref, tmp_path):
     run = ref.reference_run(
         tmp_path / "res", tmp_path / "reports", dataset="tiny:1", sequences=["walk-0"],
         seeds=1, rot_deg=(), dt_ms=(), unsync=False, kitti_dataset="tiny:2",
-        kitti_sync_estimators=("noisy-truth",), jobs=2, timeout_s=60,
+        kitti_sync_estimators=("noisy-truth",), street_estimators=("raiser",), jobs=2,
+        timeout_s=60,
         estimator_registry=doubles.estimators("noisy-truth", "raiser"),
         dataset_registry=doubles.datasets())
     rows = ResultsStore(tmp_path / "res").rows()
     kitti = {(r["estimator"], r["perturbation"]) for r in rows if r["dataset"] == "tiny:2"}
     assert kitti == {("noisy-truth", "none"), ("noisy-truth", canonical("kitti-sync")),
                      ("raiser", "none")}
-    noisy, raiser = run.timings  # one tiny:1 job; tiny:2's two sequences, once or twice
-    assert (noisy.n_jobs, noisy.n_done, raiser.n_jobs, raiser.n_failed) == (5, 5, 3, 3)
+    noisy, raiser = run.timings  # one tiny:1 job, tiny:2's two sequences (twice: kitti-sync)
+    assert (noisy.n_jobs, noisy.n_done, raiser.n_jobs, raiser.n_failed) == (5, 5, 2, 2)
+    assert {r["dataset"] for r in rows if r["estimator"] == "raiser"} == {"tiny:2"}
 
 
 def test_missing_figures_names_what_the_reference_report_lacks(ref, tmp_path):
