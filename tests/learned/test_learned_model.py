@@ -289,3 +289,28 @@ def test_retired_far_frame_fields_load_at_their_neutral_value_only():
             ModelConfig.from_dict({**cfg.to_dict(), key: value})
     with pytest.raises(ConfigError, match="far_frame_gap"):
         preset_config("tiny", "vinet", far_frame_gap=8)
+
+
+@pytest.mark.parametrize("kind", ["vinet", "vnet"])
+def test_a_start_checkpoint_with_other_output_and_feedback_scales_computes_the_same(
+        tmp_path, kind):
+    """Starting a street model (metres per frame) from a room model (centimetres): the head's
+    rows and the fed-back translation's input weights are rescaled, nothing else changes."""
+    from vio_bench.learned.checkpoint import save_checkpoint
+    from vio_bench.learned.weight_init import load_whole
+
+    room = _model("tiny", kind)
+    with torch.no_grad():  # a pose that has gone somewhere, so the feedback matters
+        room.head.bias[3:] = 3.0
+    path = save_checkpoint(room, tmp_path / "room.pt", {"name": "room"})
+    street = VINet(preset_config("tiny", kind, head_scale=(0.1, 1.0), pose_scale_m=100.0))
+    assert load_whole(street, str(path)) == "checkpoint"
+    street.eval()
+    images, imu, imu_len, gyro = _inputs(room.cfg, B=2, T=5)
+    with torch.no_grad():
+        a, _ = room(images, imu, imu_len, gyro)
+        b, _ = street(images, imu, imu_len, gyro)
+    assert torch.allclose(a.xi, b.xi, atol=1e-5) and torch.allclose(a.poses, b.poses, atol=1e-5)
+    assert a.poses[:, -1, :3, 3].norm(dim=-1).min() > 0.5  # the feedback was not near zero
+    with pytest.raises(ConfigError, match="fields differ: core_hidden"):
+        load_whole(VINet(preset_config("tiny", kind, core_hidden=8)), str(path))

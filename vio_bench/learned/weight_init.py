@@ -19,6 +19,11 @@ log = logging.getLogger(__name__)
 # model fields that only add a zero-initialised head: ``--init-weights`` may start from a
 # model without it (the head then starts at zero and the rest is loaded)
 ADDED_HEAD_FIELDS = ("gyro_align", "align_gain")
+#: Normalisation constants a model may change when it starts from a checkpoint: the weights
+#: they act through are rescaled so that the model computes the same function at the start
+#: (``head_scale``: the se(3) head's rows; ``pose_scale_m``: the core LSTM's input weights of
+#: the fed-back translation). A model for streets takes metres, not centimetres, per frame.
+RESCALED_FIELDS = ("head_scale", "pose_scale_m")
 
 
 def start_record(init_encoder: str | None, init_weights: str | None) -> dict[str, str | None]:
@@ -62,11 +67,12 @@ def load_whole(model, path: str) -> str:
 
     source, _ = load_checkpoint(path)
     diff = sorted(k for k, v in model.cfg.to_dict().items() if source.cfg.to_dict().get(k) != v)
-    if set(diff) - set(ADDED_HEAD_FIELDS):
+    if set(diff) - set(ADDED_HEAD_FIELDS) - set(RESCALED_FIELDS):
         raise ConfigError(f"init_weights {path}: a different model (fields differ: "
                           f"{', '.join(diff)}); start it with the same preset, kind and "
                           f"--model options")
-    state = source.state_dict()
+    state = rescaled_state(source.state_dict(), source.cfg, model)
+    diff = [k for k in diff if k not in RESCALED_FIELDS]
     if diff:  # a model without the gyro alignment: every weight but the new head's
         if source.cfg.gyro_align != "none":
             raise ConfigError(f"init_weights {path}: its gyro_align '{source.cfg.gyro_align}' "
@@ -79,6 +85,28 @@ def load_whole(model, path: str) -> str:
         return "checkpoint"
     model.load_state_dict(state)
     return "checkpoint"
+
+
+def rescaled_state(state: dict, source_cfg, model) -> dict:
+    """``state`` (of a model with ``source_cfg``) for ``model``'s ``head_scale`` and
+    ``pose_scale_m``: the same outputs for the same inputs (:data:`RESCALED_FIELDS`)."""
+    import torch
+
+    cfg = model.cfg
+    state = dict(state)
+    old = torch.tensor([source_cfg.head_scale[0]] * 3 + [source_cfg.head_scale[1]] * 3)
+    new = torch.tensor([cfg.head_scale[0]] * 3 + [cfg.head_scale[1]] * 3)
+    if not torch.equal(old, new):
+        f = (old / new).to(state["head.weight"].dtype)
+        state["head.weight"] = state["head.weight"] * f[:, None]
+        state["head.bias"] = state["head.bias"] * f
+    if model.feedback_dim and source_cfg.pose_scale_m != cfg.pose_scale_m:
+        # the fed-back pose is the last input of the first core layer: translation, q_xyzw
+        w = state["core_lstm.weight_ih_l0"].clone()
+        d = w.shape[1] - model.feedback_dim
+        w[:, d:d + 3] *= cfg.pose_scale_m / source_cfg.pose_scale_m
+        state["core_lstm.weight_ih_l0"] = w
+    return state
 
 
 def load_encoder(model, path: str) -> str:
