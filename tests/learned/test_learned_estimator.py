@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,7 +13,7 @@ from vio_bench import perturb
 from vio_bench.core.errors import ConfigError, EstimatorFailure
 from vio_bench.datasets.synthetic import simulate
 from vio_bench.learned import estimator as est_mod
-from vio_bench.learned.checkpoint import save_checkpoint
+from vio_bench.learned.checkpoint import read_card, save_checkpoint
 from vio_bench.learned.config import preset_config
 from vio_bench.learned.data import prepare_sequence
 from vio_bench.learned.estimator import VINetAugEstimator, VINetEstimator, VNetEstimator
@@ -188,6 +189,19 @@ def test_plugins_pass_the_registry_checks():
         assert set(est.default_params()) == {"checkpoint", "init", "imu_bias", "threads",
                                              "max_position_m"}
     assert reg.names() == ["vinet", "vinet-aug", "vnet"]
+
+
+def test_the_street_models_ship_and_run_only_when_named():
+    from vio_bench.registry import default_estimators
+
+    reg = default_estimators()
+    for name in ("vinet-kitti", "vnet-kitti"):
+        assert name in reg.names() and name not in reg.default_names()
+        est = reg.create(name)
+        assert "--dataset synthetic:kitti-like" in est.train_command(Path("d"))
+        card = read_card(est.checkpoint_path({}))  # the shipped weights and card are there
+        assert card["name"] == name and card["data"]["dataset"] == "synthetic:kitti-like"
+        assert card["model"]["head_scale"] == [0.1, 1.0] and card["model"]["pose_scale_m"] == 100
 
 
 def test_the_fingerprint_follows_the_weights_file(tmp_path, monkeypatch):

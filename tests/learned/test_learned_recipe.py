@@ -21,7 +21,9 @@ from vio_bench.learned.recipe import (
 )
 
 CURVES = Path(__file__).resolve().parents[2] / "benchmarks" / "training-curves" / "shipped"
-SHIPPED = {"vinet": "vinet", "vinet-aug": "vinet-aug", "vnet": "vnet"}  # recipe -> checkpoint
+SHIPPED = {"vinet": "vinet", "vinet-aug": "vinet-aug", "vnet": "vnet",  # recipe -> checkpoint
+           "vinet-kitti": "vinet-kitti", "vnet-kitti": "vnet-kitti"}
+STREETS = {"vinet-kitti": "vinet", "vnet-kitti": "vnet"}  # a street recipe -> the room model
 
 
 def test_every_shipped_checkpoint_has_a_recipe_and_every_recipe_parses():
@@ -29,12 +31,16 @@ def test_every_shipped_checkpoint_has_a_recipe_and_every_recipe_parses():
     for name in shipped_recipes():
         rec = read_recipe(RECIPE_DIR / f"{name}.toml")  # all keys known, types right
         assert rec.description and rec.stages
-        assert [s.kind for s in rec.stages[:1]] == ["flow"]
+        if name in STREETS:  # from a shipped room model, which its own recipe makes
+            assert rec.stages[0].init_weights == f"../checkpoints/{STREETS[name]}.pt"
+            assert rec.stages[0].dataset == "synthetic:kitti-like"
+        else:
+            assert [s.kind for s in rec.stages[:1]] == ["flow"]
 
 
 def test_shared_stages_are_written_the_same_in_every_recipe():
     flow = read_recipe("flow-small").stages[0]
-    stages = {name: read_recipe(name).stages for name in SHIPPED}
+    stages = {name: read_recipe(name).stages for name in SHIPPED if name not in STREETS}
     for name, st in stages.items():
         assert st[0] == flow, name
     assert stages["vinet-aug"][1] == stages["vinet"][1]  # stage 1 is shared
@@ -72,7 +78,8 @@ def test_the_last_stage_of_each_recipe_matches_its_shipped_card(name):
         assert kept == int(min(rows, key=lambda r: float(r["val_ate_m"]))["step"])
     else:
         assert kept == int(last.carry.removeprefix("step"))
-    assert (last.init_weights or last.init_encoder) == "previous"
+    start = f"../checkpoints/{STREETS[name]}.pt" if name in STREETS else "previous"
+    assert (last.init_weights or last.init_encoder) == start
 
 
 # the iteration each shipped stage's weights were kept at, as its card recorded it
@@ -81,7 +88,8 @@ KEPT = [("vinet", "stage1", "vinet-stage1", 1700), ("vinet", "stage2", "vinet-st
         ("vinet", "stage5", "vinet-stage5", 888), ("vinet", "stage7", "vinet-stage7", 900),
         ("vinet", "stage9", "vinet-stage9", 900), ("vinet", "stage10", "vinet-stage10", 900),
         ("vinet", "stage11", "vinet", 900), ("vinet-aug", "stage2-aug", "vinet-aug-stage2", 2000),
-        ("vinet-aug", "stage3-aug", "vinet-aug", 2700), ("vnet", "vnet", "vnet", 500)]
+        ("vinet-aug", "stage3-aug", "vinet-aug", 2700), ("vnet", "vnet", "vnet", 500),
+        ("vinet-kitti", "kitti", "vinet-kitti", 800), ("vnet-kitti", "kitti", "vnet-kitti", 200)]
 
 
 @pytest.mark.parametrize(("name", "stage", "curve", "kept"), KEPT)
@@ -207,7 +215,8 @@ def test_recipe_file_errors(tmp_path, tiny_recipe):
         read_recipe(_write(tmp_path / "y.toml", "description = 'none'\n"))
     with pytest.raises(ConfigError, match=r"stage 1: expected a \[\[stage\]\] table"):
         read_recipe(_write(tmp_path / "w.toml", "stage = [1, 2]\n"))
-    with pytest.raises(ConfigError, match="shipped: flow-small, vinet, vinet-aug, vnet"):
+    shipped = "shipped: flow-small, vinet, vinet-aug, vinet-kitti, vnet, vnet-kitti"
+    with pytest.raises(ConfigError, match=shipped):
         read_recipe(tmp_path / "missing.toml")
     with pytest.raises(ConfigError, match="start file not found"):
         run_recipe(read_recipe(_write(tmp_path / "z.toml", tiny_recipe.replace(

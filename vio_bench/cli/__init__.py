@@ -407,7 +407,8 @@ def train(
     = Path("vio-bench-train"),
     recipe: Annotated[str | None, typer.Option(
         help="Run the stage tables of a recipe file (TOML) in order into OUT/STAGE/; run "
-        "again to resume. A shipped recipe by name: vinet, vinet-aug, vnet, flow-small.")]
+        "again to resume. A shipped recipe by name: vinet, vinet-aug, vnet, vinet-kitti, "
+        "vnet-kitti, flow-small.")]
     = None,
     preset: Annotated[ModelPreset, typer.Option(help="Model preset.")] = ModelPreset.SMALL,
     dataset: Annotated[str, typer.Option(help="Dataset spec without a split.")]

@@ -102,6 +102,7 @@ class LearnedEstimator:
     version = "1.1.0"  # 1.1.0: the initial state's IMU biases come off the samples (imu_bias)
     arch = "vinet"
     train_args = ""
+    dataset = "synthetic:euroc-like"  # what the shipped model was trained on
 
     def default_params(self) -> dict[str, Any]:
         """Parameters and their defaults (:meth:`describe_params` says what each means)."""
@@ -127,7 +128,7 @@ class LearnedEstimator:
                 "biases are zero")
 
     def train_command(self, out_dir: Path) -> str:
-        return (f"vio-bench train {self.arch} --preset small --dataset synthetic:euroc-like "
+        return (f"vio-bench train {self.arch} --preset small --dataset {self.dataset} "
                 f"{self.train_args}--out {out_dir} --name {self.name}")
 
     def checkpoint_path(self, params: Mapping[str, Any]) -> Path:
@@ -301,3 +302,21 @@ class VNetEstimator(LearnedEstimator):
 
     def _imu_bias_doc(self) -> str:
         return "no effect: vnet reads no IMU samples (kept so that one --param sets every model)"
+
+
+class VINetKittiEstimator(VINetEstimator):
+    """``vinet-kitti``: VINet for streets, the shipped ``vinet`` fine-tuned on ``kitti-like``
+    (the paper's Method B on KITTI)."""
+
+    name = "vinet-kitti"
+    dataset = "synthetic:kitti-like"
+    run_by_default = False  # a street model: the main job's rooms are not its data
+
+
+class VNetKittiEstimator(VNetEstimator):
+    """``vnet-kitti``: the vision-only ablation for streets, the shipped ``vnet`` fine-tuned on
+    ``kitti-like`` (the paper's Method A on KITTI)."""
+
+    name = "vnet-kitti"
+    dataset = "synthetic:kitti-like"
+    run_by_default = False
