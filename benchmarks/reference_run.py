@@ -217,7 +217,9 @@ def missing_figures(out: str | Path, kitti: bool = True, metric: str = "ate_posy
     check accepts; the reference report must have them all."""
     names = ["trajectories_calibration", f"{metric}_vs_calibration", f"{metric}_vs_sync",
              "training_curves"] + (["kitti_segments"] if kitti else [])
-    return [n for n in names if not (Path(out) / "figures" / f"{n}.png").is_file()]
+    figures = Path(out) / "figures"  # a kind swept on several datasets: one figure each
+    return [n for n in names
+            if not (figures / f"{n}.png").is_file() and not any(figures.glob(f"{n}-*.png"))]
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -93,3 +93,6 @@ def test_missing_figures_names_what_the_reference_report_lacks(ref, tmp_path):
         (fig / f"{n}.png").write_bytes(b"png")
     assert ref.missing_figures(tmp_path) == ["training_curves", "kitti_segments"]
     assert ref.missing_figures(tmp_path, kitti=False) == ["training_curves"]
+    (fig / "ate_posyaw_vs_sync.png").unlink()  # sync swept on two datasets: one figure each
+    (fig / "ate_posyaw_vs_sync-synthetic-euroc-like.png").write_bytes(b"png")
+    assert ref.missing_figures(tmp_path, kitti=False) == ["training_curves"]
