@@ -382,10 +382,11 @@ def kitti_segment_figure(
     unit = "m"
     ax_t.set_ylabel("translation error [%]")
     ax_r.set_ylabel("rotation error [deg/100 m]")
-    for ax in (ax_t, ax_r):
+    for ax in (ax_t, ax_r):  # log: the floors sit orders of magnitude above the estimators
         ax.set_xlabel(f"segment length [{unit}]")
-        ax.grid(True, alpha=0.3)
-    ax_t.legend(fontsize=8)
+        ax.set_yscale("log")
+        ax.grid(True, which="both", alpha=0.3)
+    ax_t.legend(fontsize=7, ncol=2)
     scaled = "" if tuple(lengths) == tuple(100.0 * k for k in range(1, 9)) else (
         f" (segments scaled to the path: {lengths[0]:g}–{lengths[-1]:g} m)")
     fig.suptitle(f"KITTI-style segment errors, {len(runs)} run(s){scaled}")
