@@ -28,7 +28,7 @@ from vio_bench.runner import ResultsStore, run_sweep
 SEED = 34
 N_KILLS = 20
 ESTIMATORS = ["zero-motion", "imu-only", "noisy-truth"]
-N_SEEDS = 8  # x 2 sequences x 3 estimators = 48 jobs
+N_SEEDS = 16  # x 2 sequences x 3 estimators = 96 jobs: more than 20 rounds finish on a fast machine
 N_JOBS = 2 * len(ESTIMATORS) * N_SEEDS
 
 
