@@ -255,7 +255,7 @@ FLAGS = ("unsync",)
 
 #: Named perturbations: a preset is another spelling of one item, parsed as its expansion
 #: (the canonical text, and so the job id, is the expansion's). ``kitti-sync`` is KITTI's
-#: camera-IMU timing: both streams stamped by the recording PC on arrival, no shared clock
+#: camera-IMU timing: stamps that scatter like arrival times and an offset between the streams
 #: (docs/perturbations.md#presets says where each number comes from).
 PRESETS: dict[str, str] = {
     "kitti-sync": "unsync:offset=5:20ms:drift=0ppm:jitter=1ms",
