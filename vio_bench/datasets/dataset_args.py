@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 from vio_bench.core.errors import ConfigError
 
@@ -43,3 +45,19 @@ def parse_dataset_arg(
                               f"{', '.join(options)}")
         opts[key] = value
     return Path(path_text).expanduser(), opts
+
+
+def option_number(opts: Mapping[str, str], key: str, default: Any, kind: type = float,
+                  plugin: str = "dataset") -> Any:
+    """Option ``key`` of ``opts`` as a ``kind`` (``float`` or ``int``), or ``default``.
+
+    Raises:
+        ConfigError: the value is not a number (a whole number for ``int``).
+    """
+    if key not in opts:
+        return default
+    try:
+        return kind(opts[key])
+    except ValueError:
+        raise ConfigError(f"{plugin} option {key}={opts[key]!r} is not a "
+                          f"{'number' if kind is float else 'whole number'}") from None

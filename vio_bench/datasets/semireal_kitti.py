@@ -44,7 +44,7 @@ import numpy as np
 from vio_bench.core import se3, so3
 from vio_bench.core.errors import ConfigError, DataFormatError
 from vio_bench.core.types import VEHICLE_FORWARD_KEY, GroundTruth, ImuSeries, Sequence
-from vio_bench.datasets.dataset_args import parse_dataset_arg
+from vio_bench.datasets.dataset_args import option_number, parse_dataset_arg
 
 log = logging.getLogger(__name__)
 
@@ -294,13 +294,7 @@ def semireal_kitti_sequence(
 
 
 def _number(opts: Mapping[str, str], key: str, default: float, kind: type = float) -> Any:
-    if key not in opts:
-        return default
-    try:
-        return kind(opts[key])
-    except ValueError:
-        raise ConfigError(f"semireal-kitti option {key}={opts[key]!r} is not a "
-                          f"{'number' if kind is float else 'whole number'}") from None
+    return option_number(opts, key, default, kind, "semireal-kitti")
 
 
 @dataclass(frozen=True)
