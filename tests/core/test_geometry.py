@@ -123,3 +123,16 @@ def test_project_to_so3_and_is_rotation():
     assert not so3.is_rotation(noisy)
     assert so3.is_rotation(so3.project_to_so3(noisy))
     assert not so3.is_rotation(np.diag([1.0, 1.0, -1.0]))
+def test_rotation_between_turns_one_vector_onto_another_by_the_smallest_angle():
+    rng = np.random.default_rng(4)
+    for _ in range(20):
+        a, b = rng.normal(size=3), rng.normal(size=3)
+        R = so3.rotation_between(a, 2.5 * b)
+        assert so3.is_rotation(R)
+        assert np.allclose(R @ a / np.linalg.norm(a), b / np.linalg.norm(b), atol=1e-12)
+        cos = a @ b / np.linalg.norm(a) / np.linalg.norm(b)
+        assert np.linalg.norm(so3.log(R)) == pytest.approx(np.arccos(cos), abs=1e-9)
+        assert np.allclose(R @ np.cross(a, b), np.cross(a, b), atol=1e-9)  # about a x b
+    assert np.allclose(so3.rotation_between([0, 0, 2.0], [0, 0, 1.0]), np.eye(3))
+    flip = so3.rotation_between([1.0, 0, 0], [-3.0, 0, 0])
+    assert np.allclose(flip @ [1.0, 0, 0], [-1.0, 0, 0]) and so3.is_rotation(flip)

@@ -224,6 +224,21 @@ def angle_between(R_a: np.ndarray, R_b: np.ndarray) -> np.ndarray:
     return np.arccos(np.clip(c, -1.0, 1.0))
 
 
+def rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The smallest rotation ``R`` with ``R a`` along ``b`` (``(3,)`` vectors, any length);
+    for opposite vectors, a half turn about an axis perpendicular to ``a``."""
+    a = np.asarray(a, dtype=float) / np.linalg.norm(a)
+    b = np.asarray(b, dtype=float) / np.linalg.norm(b)
+    axis = np.cross(a, b)
+    s = float(np.linalg.norm(axis))
+    if s < 1e-12:
+        if float(a @ b) > 0:
+            return np.eye(3)
+        axis = np.cross(a, np.eye(3)[int(np.argmin(np.abs(a)))])
+        return exp(axis / np.linalg.norm(axis) * np.pi)
+    return exp(axis / s * np.arctan2(s, float(a @ b)))
+
+
 def project_to_so3(M: np.ndarray) -> np.ndarray:
     """Nearest rotation matrix (SVD) to ``(..., 3, 3)`` matrices."""
     U, _, Vt = np.linalg.svd(M)

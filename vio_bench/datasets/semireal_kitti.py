@@ -43,6 +43,7 @@ import numpy as np
 
 from vio_bench.core import se3, so3
 from vio_bench.core.errors import ConfigError, DataFormatError
+from vio_bench.core.timeutil import ns_to_sec, sec_to_ns
 from vio_bench.core.types import VEHICLE_FORWARD_KEY, GroundTruth, ImuSeries, Sequence
 from vio_bench.datasets.dataset_args import option_number, parse_dataset_arg
 
@@ -120,10 +121,8 @@ def level_rotation(p: np.ndarray) -> tuple[np.ndarray, float]:
     c = p - p.mean(axis=0)
     normal = np.linalg.svd(c, full_matrices=False)[2][2]
     normal = normal if normal[2] > 0 else -normal
-    axis = np.cross(normal, [0.0, 0.0, 1.0])
-    angle = math.atan2(float(np.linalg.norm(axis)), float(normal[2]))
-    rv = axis / max(float(np.linalg.norm(axis)), 1e-12) * angle
-    return so3.exp(rv), math.degrees(angle)
+    R = so3.rotation_between(normal, [0.0, 0.0, 1.0])
+    return R, math.degrees(float(np.linalg.norm(so3.log(R))))
 
 
 def forward_mount(spline: Any, min_speed: float = 3.0) -> tuple[np.ndarray, float]:
@@ -136,10 +135,8 @@ def forward_mount(spline: Any, min_speed: float = 3.0) -> tuple[np.ndarray, floa
     if not np.any(speed > min_speed):
         return np.eye(3), 0.0
     u = (v[speed > min_speed] / speed[speed > min_speed, None]).mean(axis=0)
-    u /= np.linalg.norm(u)
-    axis = np.cross([1.0, 0.0, 0.0], u)
-    angle = math.atan2(float(np.linalg.norm(axis)), float(u[0]))
-    return so3.exp(axis / max(float(np.linalg.norm(axis)), 1e-12) * angle), math.degrees(angle)
+    R = so3.rotation_between([1.0, 0.0, 0.0], u)
+    return R, math.degrees(float(np.linalg.norm(so3.log(R))))
 
 
 def _times_beside(poses: Path) -> Path:
@@ -167,7 +164,7 @@ def load_drive(poses: str, times: str, knot_s: float = DEFAULT_KNOT_S) -> Drive:
     L = se3.make(R_lev, np.zeros(3))
     T_W_I = L @ T_Z_I
     t0 = int(cam.t_ns[0])
-    t_s = (cam.t_ns - t0) / 1e9
+    t_s = ns_to_sec(cam.t_ns - t0)
     R_fix, mount_deg = forward_mount(fit_body_spline(t_s, T_W_I, knot_s))
     T_W_I = T_W_I @ se3.make(R_fix, np.zeros(3))
     T_I_C = se3.make(R_fix.T, np.zeros(3)) @ rig.T_I_C
@@ -178,8 +175,7 @@ def load_drive(poses: str, times: str, knot_s: float = DEFAULT_KNOT_S) -> Drive:
     k = spline.kinematics(t_s)
     pos_res = np.linalg.norm(k.p_W - T_W_I[:, :3, 3], axis=1)
     h = (se3.make(k.R_W_I, k.p_W) @ T_I_C)[:, 2, 3]  # camera above the ground
-    rot_res = np.degrees(np.linalg.norm(so3.log(np.einsum(
-        "nji,njk->nik", k.R_W_I, T_W_I[:, :3, :3])), axis=1))
+    rot_res = np.degrees(so3.angle_between(k.R_W_I, T_W_I[:, :3, :3]))
     name = re.sub(r"^poses_?", "", Path(poses).stem) or Path(poses).stem
     meta = {
         "poses": str(poses), "times": str(times), "kitti_poses": len(cam),
@@ -254,9 +250,9 @@ def semireal_kitti_sequence(
                               f"end of the {span:.1f} s drive ({n} segment(s))")
         a, b = index * length, (index + 1) * length
         name = f"{d.name}-s{index}"
-    imu_period = int(round(1e9 / rig.imu_rate_hz))
-    t_rel = np.arange(int(round(a * 1e9)), int(round(b * 1e9)) + 1, imu_period, dtype=np.int64)
-    kin = d.spline.kinematics(t_rel / 1e9)
+    imu_period = int(sec_to_ns(1.0 / rig.imu_rate_hz))
+    t_rel = np.arange(int(sec_to_ns(a)), int(sec_to_ns(b)) + 1, imu_period, dtype=np.int64)
+    kin = d.spline.kinematics(ns_to_sec(t_rel))
     truth = SensorTruth()
     gyro_I, accel_I = ideal_imu(kin, truth)
     rngs = {part: rng_for("semireal-kitti", name, world_seed, "imu", part)
@@ -273,7 +269,7 @@ def semireal_kitti_sequence(
         raise ConfigError(f"semireal-kitti: {name} has {t_frames.size} frame(s)")
     w0, h0 = rig.resolution
     res = (max(8, round(w0 * scale)), max(8, round(h0 * scale)))
-    period = float(np.median(np.diff(d.frame_t_ns))) / 1e9
+    period = float(ns_to_sec(np.median(np.diff(d.frame_t_ns))))
     calib = rig.calibration(res).with_(T_I_C=d.T_I_C, camera_rate_hz=1.0 / period)
     T_W_C = d.spline.camera_poses(t_frames - np.int64(d.t0_ns), d.T_I_C)
     world = drive_world(str(poses), str(times), float(knot_s), int(world_seed))
@@ -288,7 +284,7 @@ def semireal_kitti_sequence(
         "world": world.summary(), VEHICLE_FORWARD_KEY: [1.0, 0.0, 0.0],
     }
     log.info("semireal-kitti %s: %d IMU samples, %d frames over %.1f s", name, t_ns.size,
-             t_frames.size, (t_ns[-1] - t_ns[0]) / 1e9)
+             t_frames.size, ns_to_sec(t_ns[-1] - t_ns[0]))
     return Sequence(f"semireal-kitti/{name}", ImuSeries(t_ns, gyro, accel), stream, calib, gt,
                     meta)
 
@@ -327,7 +323,7 @@ class SemirealKittiDataset:
         from vio_bench.datasets.kitti import read_kitti_times
 
         t = read_kitti_times(self.times)
-        return [f"{stem}-s{k}" for k in range(int(((t[-1] - t[0]) / 1e9) // seg))]
+        return [f"{stem}-s{k}" for k in range(int(ns_to_sec(t[-1] - t[0]) // seg))]
 
     def check_name(self, name: str) -> None:
         if name not in self.sequence_names():
