@@ -25,6 +25,7 @@ value in a fixed or shortest exact unit and omits default options, so
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, fields
 from typing import Any
 
@@ -183,11 +184,14 @@ def parse_item(raw: sx.RawItem, spec: str) -> tuple[str, Any]:
         raise sx.spec_error(str(exc), spec, ACCEPTED_HELP) from None
 
 
+@functools.cache
+def _preset_of_canonical() -> dict[str, str]:
+    return {parse(expansion).canonical(): name for name, expansion in kd.PRESETS.items()}
+
+
 def preset_name(spec: str | PerturbationSpec) -> str | None:
     """The preset whose expansion ``spec`` is (``"kitti-sync"``), or ``None``."""
-    text = parse(spec).canonical()
-    return next((name for name, expansion in kd.PRESETS.items()
-                 if parse(expansion).canonical() == text), None)
+    return _preset_of_canonical().get(parse(spec).canonical())
 
 
 def canonical(spec: str | PerturbationSpec) -> str:
