@@ -13,6 +13,7 @@ from vio_bench.learned.batcher import LaneBatcher
 from vio_bench.learned.data import (
     bias_vector,
     gt_increments,
+    integrate_accel,
     integrate_gyro,
     make_window,
     pair_bounds,
@@ -124,6 +125,39 @@ def test_integrate_gyro_on_a_subset_equals_the_full_run(seq):
         lo = max(s[k] - 1, 0)  # the last sample at or before the previous frame, as streamed
         sub = integrate_gyro(seq.imu.t_ns[lo : e[k]], seq.imu.gyro[lo : e[k]], t_f[k - 1 : k + 1])
         np.testing.assert_allclose(sub[1], full[k], atol=1e-14)
+
+
+def test_integrate_accel_constant_force_and_causality():
+    t_imu = np.arange(0, 200_000_000, 5_000_000, dtype=np.int64)
+    a = np.array([1.0, -2.0, 9.81])
+    acc = np.tile(a, (t_imu.size, 1))
+    gyro = np.zeros_like(acc)
+    t_f = np.array([0, 50_000_000, 100_000_000, 150_000_000], dtype=np.int64)
+    d = integrate_accel(t_imu, gyro, acc, t_f)
+    np.testing.assert_allclose(d[0], 0.0)
+    np.testing.assert_allclose(d[1:, :3], np.tile(a * 0.05, (3, 1)), atol=1e-12)
+    np.testing.assert_allclose(d[1:, 3:6], np.tile(a * 0.05**2 / 2, (3, 1)), atol=1e-12)
+    np.testing.assert_allclose(d[1:, 6], 0.05)
+    acc2 = acc.copy()
+    acc2[t_imu > 100_000_000] += 5.0  # only later samples change
+    np.testing.assert_allclose(integrate_accel(t_imu, gyro, acc2, t_f)[:3], d[:3], atol=1e-15)
+
+
+def test_integrate_accel_predicts_the_true_motion(seq):
+    """With the true velocity and gravity of each frame, the noiseless accelerometer's
+    integrals give the true translation and velocity of every pair."""
+    noiseless = simulate("euroc-like", 11, 3.0, resolution=(80, 60), imu_noise=False)
+    arr = prepare_sequence(noiseless, None)
+    d = integrate_accel(noiseless.imu.t_ns, noiseless.imu.gyro, noiseless.imu.accel, arr.t_ns)
+    dv, dp, dt = d[1:, :3], d[1:, 3:6], d[1:, 6:7]
+    v, g = arr.v_I[:-1], arr.g_I[:-1]
+    p_true = se3.relative(arr.T_W_I[:-1], arr.T_W_I[1:])[:, :3, 3]
+    p_imu = v * dt + 0.5 * g * dt**2 + dp
+    assert np.linalg.norm(p_true, axis=1).mean() > 0.02  # pairs that move (about 4 cm)
+    np.testing.assert_allclose(p_imu, p_true, atol=1e-5)
+    R = se3.relative(arr.T_W_I[:-1], arr.T_W_I[1:])[:, :3, :3]
+    v_next = np.einsum("kji,kj->ki", R, v + g * dt + dv)
+    np.testing.assert_allclose(v_next, arr.v_I[1:], atol=1e-4)
 
 
 @pytest.mark.parametrize("src_hw", [(60, 80), (240, 320), (376, 1241), (20, 30)])

@@ -314,3 +314,119 @@ def test_a_start_checkpoint_with_other_output_and_feedback_scales_computes_the_s
     assert a.poses[:, -1, :3, 3].norm(dim=-1).min() > 0.5  # the feedback was not near zero
     with pytest.raises(ConfigError, match="fields differ: core_hidden"):
         load_whole(VINet(preset_config("tiny", kind, core_hidden=8)), str(path))
+
+
+# imu_translation --------------------------------------------------------------------------
+
+
+def _delta(B, T, seed=1):
+    g = torch.Generator().manual_seed(seed)
+    d = torch.randn(B, T, 7, generator=g, dtype=torch.float64) * 0.01
+    d[..., 6] = 0.05
+    return d
+
+
+def _start(B):
+    v = torch.tensor([[0.5, -0.2, 0.1]], dtype=torch.float64).repeat(B, 1)
+    g = torch.tensor([[0.0, 0.0, -9.81]], dtype=torch.float64).repeat(B, 1)
+    return v, g
+
+
+def _with_gains(m, bias):
+    with torch.no_grad():
+        m.imu_gain_head.bias.fill_(bias)
+    return m
+
+
+def test_imu_translation_with_full_gain_dead_reckons_the_true_motion():
+    """Gain 1 on the IMU and the rotation from the gyro alone: the model integrates the
+    noiseless accelerometer from the true start velocity and follows the true trajectory."""
+    from vio_bench.datasets.synthetic import simulate
+    from vio_bench.learned.data import collate, make_window, prepare_sequence
+    from vio_bench.learned.inference import batch_inputs, start_state
+
+    seq = simulate("euroc-like", 3, 3.0, resolution=(40, 32), imu_noise=False)
+    m = _with_gains(_model("tiny", imu_translation=True), 30.0)
+    with torch.no_grad():
+        m.head.weight.zero_()
+        m.head.bias.zero_()
+    arr = prepare_sequence(seq, m.cfg.input_hw)
+    batch = collate([make_window(arr, 0, len(arr) - 1)])
+    with torch.no_grad():
+        out, _ = m(**batch_inputs(batch), state=start_state(m, arr))
+    T_true = torch.from_numpy(arr.T_W_I)
+    T_est = T_true[0] @ out.poses[0]
+    travelled = (T_true[1:, :3, 3] - T_true[:-1, :3, 3]).norm(dim=-1).sum()
+    assert travelled > 1.0
+    err = (T_est[:, :3, 3] - T_true[1:, :3, 3]).norm(dim=-1)
+    assert err.max() < 0.005  # 3 s of dead reckoning from the true state: under 5 mm
+
+
+def test_imu_translation_gain_blends_the_two_translations():
+    images, imu, imu_len, gyro = _inputs(_model().cfg, B=2, T=3)
+    delta = _delta(2, 3)
+    v, g = _start(2)
+    plain = _model("tiny")
+    outs = {}
+    for bias in (-30.0, 30.0):
+        m = _model("tiny", imu_translation=True)
+        m.load_state_dict(plain.state_dict(), strict=False)  # the same network
+        m = _with_gains(m, bias)
+        with torch.no_grad():
+            outs[bias], _ = m(images, imu, imu_len, gyro, m.initial_state(2, None, v, g),
+                              imu_delta=delta)
+    with torch.no_grad():
+        net, _ = plain(images, imu, imu_len, gyro)
+    # gain 0: the network's translation; gain 1 at the first pair: v dt + g dt^2/2 + dp
+    torch.testing.assert_close(outs[-30.0].xi, net.xi)
+    dt = delta[:, 0, 6:7]
+    p_imu = v * dt + 0.5 * g * dt * dt + delta[:, 0, 3:6]
+    torch.testing.assert_close(outs[30.0].poses[:, 0, :3, 3], p_imu)
+    torch.testing.assert_close(outs[30.0].xi[:, 0, :3], net.xi[:, 0, :3])  # rotation untouched
+
+
+def test_imu_translation_state_carried_frame_by_frame_and_reset():
+    m = _model("tiny", imu_translation=True)
+    with torch.no_grad():
+        torch.nn.init.normal_(m.imu_gain_head.weight, std=0.5)
+    images, imu, imu_len, gyro = _inputs(m.cfg, B=2, T=5)
+    delta = _delta(2, 5)
+    v, g = _start(2)
+    with torch.no_grad():
+        whole, s_end = m(images, imu, imu_len, gyro, m.initial_state(2, None, v, g),
+                         imu_delta=delta)
+        s, xs = m.initial_state(2, None, v, g), []
+        for t in range(5):
+            o, s = m(images[:, t:t + 2], imu[:, t:t + 1], imu_len[:, t:t + 1],
+                     gyro[:, t:t + 1], state=s, imu_delta=delta[:, t:t + 1])
+            xs.append(o.xi)
+    torch.testing.assert_close(torch.cat(xs, 1), whole.xi)
+    torch.testing.assert_close(s.velocity, s_end.velocity)
+    assert not torch.allclose(s_end.velocity, v)  # the velocity moved
+    v_new = torch.full((2, 3), 7.0, dtype=torch.float64)
+    r = s_end.reset(torch.tensor([True, False]), v_new, g)
+    torch.testing.assert_close(r.velocity[0], v_new[0])
+    torch.testing.assert_close(r.velocity[1], s_end.velocity[1])
+    with pytest.raises(ValueError, match="start velocity"):
+        s_end.reset(torch.tensor([True, False]))
+    with pytest.raises(ValueError, match="imu_delta"):
+        m(images, imu, imu_len, gyro, m.initial_state(2, None, v, g))
+    with pytest.raises(ValueError, match="start velocity"):
+        m(images, imu, imu_len, gyro, imu_delta=delta)
+    with pytest.raises(ConfigError, match="IMU branch"):
+        preset_config("tiny", "vnet", imu_translation=True)
+
+
+def test_imu_translation_starts_from_a_checkpoint_without_it(tmp_path):
+    from vio_bench.learned.checkpoint import save_checkpoint
+    from vio_bench.learned.weight_init import load_whole
+
+    plain = _model("tiny")
+    path = save_checkpoint(plain, tmp_path / "plain.pt", {"name": "plain"})
+    m = VINet(preset_config("tiny", "vinet", imu_translation=True))
+    assert load_whole(m, str(path)) == "checkpoint"
+    torch.testing.assert_close(m.head.weight, plain.head.weight)
+    assert torch.count_nonzero(m.imu_gain_head.weight) == 0  # gains start at 1/2
+    path2 = save_checkpoint(m, tmp_path / "with.pt", {"name": "with"})
+    with pytest.raises(ConfigError, match="imu_translation"):
+        load_whole(_model("tiny"), str(path2))

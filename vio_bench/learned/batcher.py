@@ -98,7 +98,7 @@ class LaneBatcher:
         self.passes += 1
 
     def next_batch(self) -> WindowBatch:
-        windows, origins, resets = [], [], []
+        windows, origins, resets, starts = [], [], [], []
         for lane in self._lanes:
             reset = lane.arr is None or lane.k + self.T >= len(lane.arr)
             if reset:
@@ -115,9 +115,11 @@ class LaneBatcher:
             arr = lane.arr
             windows.append(make_window(arr, lane.k, self.T))
             origins.append(arr.T_W_I[lane.origin] if arr.T_W_I is not None else np.eye(4))
+            starts.append((arr.v_I[lane.origin], arr.g_I[lane.origin])
+                          if arr.v_I is not None else None)
             resets.append(bool(reset))
             lane.k += self.T
-        return collate(windows, origins, resets)
+        return collate(windows, origins, resets, starts)
 
     def state_dict(self) -> dict:
         """Where the batcher stands (the generator, the queue, each lane's pass and window),

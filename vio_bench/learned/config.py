@@ -45,6 +45,16 @@ Departures, each configurable; ``paper`` has only the first:
   sensor's rotation; a rotation about gravity is not observable this way (and changes the
   prior least). ``align_gain`` lets the optimiser's per-step change (about the learning rate)
   move the alignment ``align_gain`` times as fast.
+- ``imu_translation`` (the translation counterpart of ``gyro_residual``): the model carries
+  a velocity in its state (started from the initial state's, as the classical estimators
+  are) and the gravity of the start frame; at each pair it predicts the IMU's translation
+  ``v dt + g dt^2 / 2 + dp`` from the accelerometer integrals (``data.integrate_accel``) with
+  gravity turned into the body frame by the composed rotation, blends it with the network's
+  translation by a learned gain ``s`` per axis, and corrects the velocity towards the
+  blended translation by a second learned gain ``c``: ``t = s p_imu + (1 - s) t_net``,
+  ``v <- v + g dt + dv + c (t - p_imu) / dt``. Both gains are sigmoids of a linear head on
+  the core LSTM's output that starts at zero (``s = c = 1/2``). Without it, translation comes
+  from images alone, which at 96 x 128 show about a pixel of parallax per pair.
 - ``imu_carry_state``: the IMU LSTM runs continuously at IMU rate and its state is carried
   from one frame pair to the next ("multi-rate LSTM"); ``False`` restarts it at every pair.
 """
@@ -117,6 +127,8 @@ class ModelConfig:
         gyro_align: ``"none"`` or ``"gravity"`` (rotate that prior by an alignment learned
             from the accelerometer's running mean; needs ``gyro_residual``).
         align_gain: factor of the alignment head's output, rad.
+        imu_translation: blend the translation integrated from the accelerometer with the
+            network's (``vinet`` only).
     """
 
     kind: str = "vinet"
@@ -138,6 +150,7 @@ class ModelConfig:
     gyro_residual: bool = False
     gyro_align: str = "none"
     align_gain: float = 20.0
+    imu_translation: bool = False
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
@@ -154,6 +167,8 @@ class ModelConfig:
             )
         if self.gyro_align != "none" and not self.gyro_residual:
             raise ConfigError("gyro_align needs gyro_residual (it rotates the gyro prior)")
+        if self.imu_translation and not self.use_imu:
+            raise ConfigError("imu_translation needs the IMU branch (kind 'vinet')")
         if not self.align_gain > 0:
             raise ConfigError(f"align_gain must be > 0, got {self.align_gain}")
         if len(self.input_hw) != 2 or min(self.input_hw) < 8:

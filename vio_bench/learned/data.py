@@ -100,6 +100,76 @@ def integrate_gyro(
     return out
 
 
+def integrate_accel(
+    t_imu_ns: np.ndarray, gyro: np.ndarray, accel: np.ndarray, t_frames_ns: np.ndarray
+) -> np.ndarray:
+    """Velocity and position increments of each frame pair from the IMU alone (causal).
+
+    The same knots and held rates as :func:`integrate_gyro`: on each piece the rotation turns
+    at the mean of its end rates and the specific force is the mean of its end values, taken
+    at the piece's mid rotation. Relative to the body frame ``I(k-1)`` at the pair's start and
+    without gravity (a preintegrated delta): with velocity ``v`` and gravity ``g`` in that
+    frame, the body moves ``v dt + g dt^2 / 2 + dp`` over the pair and ends with velocity
+    ``v + g dt + dv``.
+
+    Args:
+        t_imu_ns: ``(N,)`` IMU stamps.
+        gyro, accel: ``(N, 3)`` rates (rad/s) and specific force (m/s^2) in the IMU frame.
+        t_frames_ns: ``(M,)`` frame times (IMU clock).
+
+    Returns:
+        ``(M, 7)``: ``dv`` (m/s), ``dp`` (m) and ``dt`` (s) of each pair; row 0 is zero.
+    """
+    t_imu = np.asarray(t_imu_ns, dtype=np.int64)
+    g = np.asarray(gyro, dtype=np.float64).reshape(-1, 3)
+    a = np.asarray(accel, dtype=np.float64).reshape(-1, 3)
+    tf = np.asarray(t_frames_ns, dtype=np.int64)
+    M = tf.shape[0]
+    out = np.zeros((M, 7))
+    if M < 2:
+        return out
+    out[1:, 6] = np.diff(tf) / 1e9
+    if t_imu.size == 0:
+        return out
+    inside = (t_imu > tf[0]) & (t_imu <= tf[-1])
+    knots = np.union1d(tf, t_imu[inside])
+    last = np.searchsorted(t_imu, knots, side="right") - 1
+    have = (last >= 0)[:, None]
+    rate = np.where(have, g[np.clip(last, 0, None)], 0.0)
+    force = np.where(have, a[np.clip(last, 0, None)], 0.0)
+    h = (np.diff(knots) / 1e9)[:, None]
+    w_mid = 0.5 * (rate[:-1] + rate[1:])
+    f_mid = 0.5 * (force[:-1] + force[1:])
+    seg_R = so3.exp(w_mid * h)
+    half_R = so3.exp(0.5 * w_mid * h)
+    kpos = np.searchsorted(knots, tf)
+    first, count = kpos[:-1], np.diff(kpos)
+    R = np.broadcast_to(np.eye(3), (M - 1, 3, 3)).copy()
+    dv = np.zeros((M - 1, 3))
+    dp = np.zeros((M - 1, 3))
+    for j in range(int(count.max()) if count.size else 0):
+        m = count > j
+        s = first[m] + j
+        f = np.einsum("kij,kj->ki", R[m] @ half_R[s], f_mid[s])
+        dp[m] += dv[m] * h[s] + 0.5 * f * h[s] ** 2
+        dv[m] += f * h[s]
+        R[m] = R[m] @ seg_R[s]
+    out[1:, :3], out[1:, 3:6] = dv, dp
+    return out
+
+
+def gt_velocity_gravity(seq: Sequence, t_ns: np.ndarray, T_W_I: np.ndarray
+                        ) -> tuple[np.ndarray, np.ndarray]:
+    """Ground-truth velocity and gravity in the body frame at each frame, ``(M, 3)`` each: what
+    a model that integrates the accelerometer starts from (the initial state's, as the
+    classical estimators start from it)."""
+    R = T_W_I[:, :3, :3]
+    v_W = np.stack([seq.initial_state(int(t)).v_W for t in t_ns])
+    v_I = np.einsum("kji,kj->ki", R, v_W)
+    g_I = np.einsum("kji,j->ki", R, np.asarray(seq.calib.gravity_W, np.float64))
+    return v_I, g_I
+
+
 @dataclass(frozen=True, eq=False)
 class SequenceArrays:
     """A sequence as network-ready arrays (frames ``0..M-1`` of the chosen range).
@@ -113,6 +183,9 @@ class SequenceArrays:
         pair_start, pair_end: ``(M,)`` sample ranges of the pairs (:func:`pair_bounds`).
         gyro_rotvec: ``(M, 3)`` gyro-integrated rotation of each pair (row 0 zero).
         T_W_I: ``(M, 4, 4)`` ground-truth poses at the frame times, or ``None``.
+        imu_delta: ``(M, 7)`` accelerometer integrals of each pair (:func:`integrate_accel`).
+        v_I, g_I: ``(M, 3)`` ground-truth velocity and gravity in the body frame at each
+            frame (:func:`gt_velocity_gravity`), or ``None`` without ground truth.
     """
 
     id: str
@@ -124,6 +197,9 @@ class SequenceArrays:
     pair_end: np.ndarray
     gyro_rotvec: np.ndarray
     T_W_I: np.ndarray | None
+    imu_delta: np.ndarray | None = None
+    v_I: np.ndarray | None = None
+    g_I: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.t_ns.shape[0])
@@ -205,15 +281,17 @@ def prepare_sequence(
         st = seq.initial_state(int(t[0]))
         imu = imu - bias_vector(st.gyro_bias, st.accel_bias, imu_bias)
     rotvec = integrate_gyro(seq.imu.t_ns, imu[:, :3], t)
+    delta = integrate_accel(seq.imu.t_ns, imu[:, :3], imu[:, 3:], t)
     imu = imu.astype(np.float32)
-    T = None
+    T = v_I = g_I = None
     gt = seq.groundtruth
     if gt is not None and np.all(gt.trajectory.covers(t)):
         T = gt.trajectory.interpolate(t).as_matrices()
+        v_I, g_I = gt_velocity_gravity(seq, t, T)
     imgs = None
     if hw is not None:
         imgs = images(idx) if images is not None else load_images(seq, idx, hw)
-    return SequenceArrays(seq.id, t, idx, imgs, imu, start, end, rotvec, T)
+    return SequenceArrays(seq.id, t, idx, imgs, imu, start, end, rotvec, T, delta, v_I, g_I)
 
 
 @dataclass(frozen=True, eq=False)
@@ -225,6 +303,7 @@ class Window:
     imu_len: np.ndarray
     gyro_rotvec: np.ndarray
     T_W_I: np.ndarray | None
+    imu_delta: np.ndarray | None = None
 
 
 def make_window(arr: SequenceArrays, k0: int, length: int) -> Window:
@@ -245,7 +324,9 @@ def make_window(arr: SequenceArrays, k0: int, length: int) -> Window:
     imu = np.where(valid[..., None], arr.imu[src], 0.0).astype(np.float32)
     images = arr.images[k0 : k1 + 1] if arr.images is not None else None
     T = arr.T_W_I[k0 : k1 + 1] if arr.T_W_I is not None else None
-    return Window(images, imu, lens, arr.gyro_rotvec[k0 + 1 : k1 + 1].astype(np.float32), T)
+    delta = arr.imu_delta[k0 + 1 : k1 + 1] if arr.imu_delta is not None else None
+    return Window(images, imu, lens, arr.gyro_rotvec[k0 + 1 : k1 + 1].astype(np.float32), T,
+                  delta)
 
 
 @dataclass(frozen=True, eq=False)
@@ -261,6 +342,9 @@ class WindowBatch:
         T_W_origin: ``(B, 4, 4) float64`` ground truth at each lane's origin (the frame where
             its composed pose is the identity), or ``None``.
         reset: ``(B,) bool``: the lane starts a new sequence pass here (reset its state).
+        imu_delta: ``(B, T, 7) float64`` accelerometer integrals, or ``None``.
+        v_origin, g_origin: ``(B, 3) float64`` ground-truth velocity and gravity in the body
+            frame at each lane's origin (what a reset starts from), or ``None``.
     """
 
     images: object
@@ -270,11 +354,18 @@ class WindowBatch:
     T_W_I: object
     T_W_origin: object
     reset: object
+    imu_delta: object = None
+    v_origin: object = None
+    g_origin: object = None
 
 
 def collate(windows: list[Window], origins: list[np.ndarray] | None = None,
-            reset: list[bool] | None = None) -> WindowBatch:
-    """Stack windows of equal length into a :class:`WindowBatch` (pads IMU to the batch max)."""
+            reset: list[bool] | None = None,
+            starts: list[tuple[np.ndarray, np.ndarray] | None] | None = None) -> WindowBatch:
+    """Stack windows of equal length into a :class:`WindowBatch` (pads IMU to the batch max).
+
+    ``starts`` holds each lane's ``(v_I, g_I)`` at its origin (:attr:`WindowBatch.v_origin`).
+    """
     import torch
 
     L = max(w.imu.shape[1] for w in windows)
@@ -292,7 +383,19 @@ def collate(windows: list[Window], origins: list[np.ndarray] | None = None,
         T_W_I=T,
         T_W_origin=org,
         reset=torch.tensor(reset if reset is not None else [False] * len(windows)),
+        imu_delta=(torch.from_numpy(np.stack([w.imu_delta for w in windows]))
+                   if all(w.imu_delta is not None for w in windows) else None),
+        v_origin=_stacked(starts, 0),
+        g_origin=_stacked(starts, 1),
     )
+
+
+def _stacked(starts: list | None, i: int):
+    import torch
+
+    if not starts or any(s is None for s in starts):
+        return None
+    return torch.from_numpy(np.stack([np.asarray(s[i], np.float64) for s in starts]))
 
 
 def gt_increments(T_W_I: np.ndarray) -> np.ndarray:

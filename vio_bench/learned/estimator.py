@@ -46,12 +46,24 @@ class StepRunner:
 
     Args:
         model: a :class:`~vio_bench.learned.model.VINet` (eval mode).
+        velocity, gravity: ``(3,)`` velocity (m/s) and gravity (m/s^2) in the body frame at the
+            start, from the initial state: needed by a model with ``imu_translation``.
     """
 
-    def __init__(self, model) -> None:
+    def __init__(self, model, velocity: np.ndarray | None = None,
+                 gravity: np.ndarray | None = None) -> None:
         self.model = model
         self.hw = model.cfg.input_hw
         self.state = None
+        if model.cfg.imu_translation:
+            import torch
+
+            if velocity is None or gravity is None:
+                raise ValueError("imu_translation: StepRunner needs the start velocity and "
+                                 "gravity")
+            self.state = model.initial_state(
+                1, None, torch.tensor(np.asarray(velocity, np.float64)[None]),
+                torch.tensor(np.asarray(gravity, np.float64)[None]))
         self.n_imu = 0
         self.align: np.ndarray | None = None  # the learned gyro alignment at the last pair
 
@@ -72,7 +84,7 @@ class StepRunner:
         """
         import torch
 
-        from vio_bench.learned.data import integrate_gyro
+        from vio_bench.learned.data import integrate_accel, integrate_gyro
 
         n = int(imu_t_ns.shape[0])
         self.n_imu += n
@@ -83,12 +95,19 @@ class StepRunner:
             g_all = np.concatenate([before[1][None, :3], imu[:, :3]])
         else:
             t_all, g_all = np.asarray(imu_t_ns, np.int64), imu[:, :3]
-        rv = integrate_gyro(t_all, g_all, np.array([t_prev_ns, t_ns], np.int64))[1]
+        pair = np.array([t_prev_ns, t_ns], np.int64)
+        rv = integrate_gyro(t_all, g_all, pair)[1]
+        delta = None
+        if self.model.cfg.imu_translation:
+            a_all = (np.concatenate([before[1][None, 3:], imu[:, 3:]]) if before is not None
+                     else imu[:, 3:])
+            delta = torch.from_numpy(integrate_accel(t_all, g_all, a_all, pair)[1:])[None]
         images = torch.from_numpy(np.stack([img_prev, img]))[None]
         with torch.no_grad():
             out, self.state = self.model(
                 images, torch.from_numpy(x), torch.tensor([[n]]),
                 torch.from_numpy(rv.astype(np.float32))[None, None], state=self.state,
+                imu_delta=delta,
             )
         if out.align is not None:
             self.align = out.align[0, -1].cpu().numpy().astype(np.float64)
@@ -208,7 +227,9 @@ class LearnedEstimator:
         init = initialise(seq, p["init"])
         T0 = np.asarray(init.state.T_W_I, dtype=np.float64)
         bias = bias_vector(init.state.gyro_bias, init.state.accel_bias, p["imu_bias"])
-        runner = StepRunner(model)
+        R0 = T0[:3, :3]
+        runner = StepRunner(model, R0.T @ np.asarray(init.state.v_W, np.float64),
+                            R0.T @ np.asarray(seq.calib.gravity_W, np.float64))
         out = PoseCollector()
         hw = model.cfg.input_hw
         trained_rate = card.get("data", {}).get("camera_rate_hz")

@@ -176,6 +176,13 @@ def se3_exp(xi: torch.Tensor) -> torch.Tensor:
 def se3_log(T: torch.Tensor) -> torch.Tensor:
     """Logarithm map ``(..., 4, 4) -> (..., 6)`` ordered ``(omega, v)``."""
     omega = so3_log(T[..., :3, :3])
+    v = (left_jacobian_inv(omega) @ T[..., :3, 3:4])[..., 0]
+    return torch.cat([omega, v], dim=-1)
+
+
+def left_jacobian_inv(omega: torch.Tensor) -> torch.Tensor:
+    """``V^-1`` of :func:`se3_exp` at rotation vectors ``(..., 3)``: the se(3) translation
+    part ``v`` whose exponential moves by ``p`` is ``V^-1 p``; ``(..., 3, 3)``."""
     theta2 = (omega * omega).sum(-1)
     small = theta2 < SMALL_ANGLE**2
     safe2 = torch.where(small, torch.ones_like(theta2), theta2)
@@ -187,9 +194,7 @@ def se3_log(T: torch.Tensor) -> torch.Tensor:
         (1.0 - half * torch.cos(half) / torch.sin(half)) / safe2,
     )
     W = hat(omega)
-    Vinv = _eye(W) - 0.5 * W + k[..., None, None] * (W @ W)
-    v = (Vinv @ T[..., :3, 3:4])[..., 0]
-    return torch.cat([omega, v], dim=-1)
+    return _eye(W) - 0.5 * W + k[..., None, None] * (W @ W)
 
 
 def compose(T_a_b: torch.Tensor, T_b_c: torch.Tensor) -> torch.Tensor:

@@ -21,7 +21,26 @@ def batch_inputs(batch, device: str = "cpu") -> dict:
         "imu": batch.imu.to(device),
         "imu_len": batch.imu_len.to(device),
         "gyro_rotvec": batch.gyro_rotvec.to(device),
+        "imu_delta": None if batch.imu_delta is None else batch.imu_delta.to(device),
     }
+
+
+def start_state(model, arr: SequenceArrays):
+    """The model's state at frame 0 of ``arr``: fresh, with the ground-truth velocity and
+    gravity of frame 0 for a model with ``imu_translation`` (``None`` for any other, which
+    then starts fresh by itself).
+
+    Raises:
+        ValueError: ``imu_translation`` and ``arr`` without ground truth.
+    """
+    if not model.cfg.imu_translation:
+        return None
+    import torch
+
+    if arr.v_I is None or arr.g_I is None:
+        raise ValueError(f"{arr.id}: imu_translation needs the start velocity (ground truth)")
+    return model.initial_state(1, None, torch.from_numpy(arr.v_I[:1]),
+                               torch.from_numpy(arr.g_I[:1]))
 
 
 def predict_arrays(model, arr: SequenceArrays, chunk: int = 64) -> np.ndarray:
@@ -40,7 +59,7 @@ def predict_arrays(model, arr: SequenceArrays, chunk: int = 64) -> np.ndarray:
     model.eval()
     M = len(arr)
     out = [np.eye(4)]
-    state = None
+    state = start_state(model, arr)
     with torch.no_grad():
         for k0 in range(0, M - 1, chunk):
             n = min(chunk, M - 1 - k0)

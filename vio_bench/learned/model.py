@@ -36,22 +36,37 @@ class VINetState:
         pose: ``(B, 4, 4)`` float64 composed pose ``T_I0_I`` at the last frame.
         accel_sum: ``(B, 3)`` float64 sum of the accelerometer samples since the start
             (``gyro_align = "gravity"`` only, else ``None``).
+        velocity: ``(B, 3)`` float64 velocity in the body frame at the last frame, m/s
+            (``imu_translation`` only, else ``None``).
+        gravity: ``(B, 3)`` float64 gravity in the start frame ``I0``, m/s^2
+            (``imu_translation`` only).
     """
 
     core: tuple[torch.Tensor, torch.Tensor]
     imu: tuple[torch.Tensor, torch.Tensor] | None
     pose: torch.Tensor
     accel_sum: torch.Tensor | None = None
+    velocity: torch.Tensor | None = None
+    gravity: torch.Tensor | None = None
 
     def detach(self) -> VINetState:
         """The same values cut from the autograd graph (the BPTT truncation point)."""
         imu = None if self.imu is None else (self.imu[0].detach(), self.imu[1].detach())
-        acc = None if self.accel_sum is None else self.accel_sum.detach()
-        return VINetState((self.core[0].detach(), self.core[1].detach()), imu,
-                          self.pose.detach(), acc)
 
-    def reset(self, mask: torch.Tensor) -> VINetState:
-        """Zero LSTM states and identity pose for the lanes where ``mask`` ``(B,)`` is true."""
+        def d(x: torch.Tensor | None) -> torch.Tensor | None:
+            return None if x is None else x.detach()
+
+        return VINetState((self.core[0].detach(), self.core[1].detach()), imu,
+                          self.pose.detach(), d(self.accel_sum), d(self.velocity),
+                          d(self.gravity))
+
+    def reset(self, mask: torch.Tensor, velocity: torch.Tensor | None = None,
+              gravity: torch.Tensor | None = None) -> VINetState:
+        """Zero LSTM states and identity pose for the lanes where ``mask`` ``(B,)`` is true.
+
+        With ``imu_translation`` those lanes start from ``velocity`` and ``gravity``
+        ``(B, 3)`` (body frame at the new start), which must then be given.
+        """
         keep = (~mask.bool()).to(self.core[0].dtype)[None, :, None]
 
         def z(pair: tuple[torch.Tensor, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
@@ -62,7 +77,15 @@ class VINetState:
         acc = None
         if self.accel_sum is not None:
             acc = self.accel_sum * (~mask.bool()).to(self.accel_sum.dtype)[:, None]
-        return VINetState(z(self.core), None if self.imu is None else z(self.imu), pose, acc)
+        vel, grav = self.velocity, self.gravity
+        if vel is not None and bool(mask.any()):
+            if velocity is None or gravity is None:
+                raise ValueError("imu_translation: a reset needs the start velocity and gravity")
+            m = mask.bool()[:, None]
+            vel = torch.where(m, velocity.to(vel), vel)
+            grav = torch.where(m, gravity.to(grav), grav)
+        return VINetState(z(self.core), None if self.imu is None else z(self.imu), pose, acc,
+                          vel, grav)
 
 
 @dataclass(frozen=True, eq=False)
@@ -134,6 +157,8 @@ class VINet(nn.Module):
         self.head = nn.Linear(cfg.core_hidden, 6)
         if cfg.gyro_align == "gravity":
             self.align_head = nn.Linear(3, 3)
+        if cfg.imu_translation:  # gains s (translation blend) and c (velocity correction)
+            self.imu_gain_head = nn.Linear(cfg.core_hidden, 6)
         self.composition = SE3Composition()
         scale = [cfg.head_scale[0]] * 3 + [cfg.head_scale[1]] * 3
         self.register_buffer("head_scale", torch.tensor(scale), persistent=False)
@@ -151,10 +176,25 @@ class VINet(nn.Module):
         if self.cfg.gyro_align == "gravity":  # starts as no alignment
             nn.init.zeros_(self.align_head.weight)
             nn.init.zeros_(self.align_head.bias)
+        if self.cfg.imu_translation:  # starts at s = c = 1/2
+            nn.init.zeros_(self.imu_gain_head.weight)
+            nn.init.zeros_(self.imu_gain_head.bias)
 
     # state ----------------------------------------------------------------------------------
-    def initial_state(self, batch: int, device: torch.device | str | None = None) -> VINetState:
-        """Zero LSTM states and identity poses for ``batch`` lanes."""
+    def initial_state(self, batch: int, device: torch.device | str | None = None,
+                      velocity: torch.Tensor | None = None,
+                      gravity: torch.Tensor | None = None) -> VINetState:
+        """Zero LSTM states and identity poses for ``batch`` lanes.
+
+        Args:
+            batch: lanes.
+            device: where the tensors live.
+            velocity, gravity: ``(batch, 3)`` velocity (m/s) and gravity (m/s^2) in the body
+                frame at the start; required with ``imu_translation``, ignored without.
+
+        Raises:
+            ValueError: ``imu_translation`` without ``velocity`` or ``gravity``.
+        """
         cfg = self.cfg
         dev = device or self.head.weight.device
         zc = torch.zeros(cfg.core_layers, batch, cfg.core_hidden, device=dev)
@@ -165,7 +205,15 @@ class VINet(nn.Module):
         acc = None
         if cfg.gyro_align == "gravity":
             acc = torch.zeros(batch, 3, dtype=torch.float64, device=dev)
-        return VINetState((zc, zc.clone()), imu, lie.identity((batch,), torch.float64, dev), acc)
+        vel = grav = None
+        if cfg.imu_translation:
+            if velocity is None or gravity is None:
+                raise ValueError("imu_translation: the initial state needs the start velocity "
+                                 "and gravity in the body frame")
+            vel = torch.as_tensor(velocity, dtype=torch.float64, device=dev).reshape(batch, 3)
+            grav = torch.as_tensor(gravity, dtype=torch.float64, device=dev).reshape(batch, 3)
+        return VINetState((zc, zc.clone()), imu, lie.identity((batch,), torch.float64, dev), acc,
+                          vel, grav)
 
     # branches -------------------------------------------------------------------------------
     def visual_features(self, images: torch.Tensor) -> torch.Tensor:
@@ -242,6 +290,7 @@ class VINet(nn.Module):
         imu_len: torch.Tensor | None = None,
         gyro_rotvec: torch.Tensor | None = None,
         state: VINetState | None = None,
+        imu_delta: torch.Tensor | None = None,
     ) -> tuple[VINetOutput, VINetState]:
         """Run a window of ``T`` frame pairs.
 
@@ -251,7 +300,10 @@ class VINet(nn.Module):
             imu_len: ``(B, T)`` valid sample counts.
             gyro_rotvec: ``(B, T, 3)`` gyro rotation integrated over each pair (rad), needed
                 when ``cfg.gyro_residual``.
-            state: the state carried from the previous window (``None``: fresh start).
+            state: the state carried from the previous window (``None``: fresh start; with
+                ``imu_translation`` start from :meth:`initial_state` with the velocity).
+            imu_delta: ``(B, T, 7)`` accelerometer integrals ``(dv, dp, dt)`` of each pair
+                (``data.integrate_accel``), needed when ``cfg.imu_translation``.
 
         Returns:
             ``(output, state)``; ``state`` is still attached to the graph (call
@@ -273,6 +325,9 @@ class VINet(nn.Module):
             parts.append(feats)
         if cfg.gyro_residual and gyro_rotvec is None:
             raise ValueError("gyro_residual is on: gyro_rotvec is required")
+        if cfg.imu_translation and imu_delta is None:
+            raise ValueError("imu_translation is on: imu_delta is required")
+        vel = state.velocity
         accel_sum, align = state.accel_sum, None
         if cfg.gyro_align == "gravity":
             gyro_rotvec, align, accel_sum = self._aligned_prior(imu, imu_len, gyro_rotvec,
@@ -286,6 +341,9 @@ class VINet(nn.Module):
             raw = self.head(out) * self.head_scale
             for t in range(T):
                 xi = self._with_prior(raw[:, t], gyro_rotvec, t)
+                if cfg.imu_translation:
+                    xi, vel = self._imu_translation(xi, out[:, t], pose, vel, state.gravity,
+                                                    imu_delta[:, t])
                 pose = self.composition(pose, xi)
                 xis.append(xi)
                 poses.append(pose)
@@ -295,11 +353,14 @@ class VINet(nn.Module):
                 fb = torch.cat([fb[:, :3] / cfg.pose_scale_m, fb[:, 3:]], dim=-1)
                 out, hc = self.core_lstm(torch.cat([x[:, t], fb], dim=-1)[:, None], hc)
                 xi = self._with_prior(self.head(out[:, 0]) * self.head_scale, gyro_rotvec, t)
+                if cfg.imu_translation:
+                    xi, vel = self._imu_translation(xi, out[:, 0], pose, vel, state.gravity,
+                                                    imu_delta[:, t])
                 pose = self.composition(pose, xi)
                 xis.append(xi)
                 poses.append(pose)
         output = VINetOutput(torch.stack(xis, 1), torch.stack(poses, 1), align)
-        return output, VINetState(hc, imu_state, pose, accel_sum)
+        return output, VINetState(hc, imu_state, pose, accel_sum, vel, state.gravity)
 
     def _aligned_prior(self, imu: torch.Tensor, imu_len: torch.Tensor, gyro_rotvec: torch.Tensor,
                        accel_sum: torch.Tensor | None):
@@ -325,6 +386,38 @@ class VINet(nn.Module):
         R_a = lie.so3_exp(r)
         prior = (R_a @ gyro_rotvec.to(r.dtype)[..., None])[..., 0]
         return prior, r, running[:, -1]
+
+    def _imu_translation(self, xi: torch.Tensor, out: torch.Tensor, pose: torch.Tensor,
+                         vel: torch.Tensor, gravity: torch.Tensor, delta: torch.Tensor):
+        """Blend the network's translation with the IMU's (``imu_translation``, see
+        :mod:`~vio_bench.learned.config`) and carry the velocity to the pair's end frame.
+
+        Args:
+            xi: ``(B, 6)`` the pair's se(3) output, rotation final.
+            out: ``(B, core_hidden)`` the core LSTM's output of the pair (the gains' input).
+            pose: ``(B, 4, 4)`` float64 ``T_I0_I(k-1)``.
+            vel: ``(B, 3)`` float64 velocity in ``I(k-1)``.
+            gravity: ``(B, 3)`` float64 gravity in ``I0``.
+            delta: ``(B, 7)`` ``(dv, dp, dt)`` of the pair.
+
+        Returns:
+            ``(xi with the blended translation, velocity in I(k))``.
+        """
+        f64 = torch.float64
+        g = (pose[:, :3, :3].transpose(-1, -2) @ gravity[..., None])[..., 0]
+        delta = delta.to(f64)
+        dv, dp, dt = delta[:, :3], delta[:, 3:6], delta[:, 6:7]
+        p_imu = vel * dt + 0.5 * g * dt * dt + dp
+        gains = torch.sigmoid(self.imu_gain_head(out)).to(f64)
+        s, c = gains[:, :3], gains[:, 3:]
+        omega = xi[:, :3].to(f64)
+        v_inv = lie.left_jacobian_inv(omega)
+        rho_imu = (v_inv @ p_imu[..., None])[..., 0]
+        rho = s * rho_imu + (1.0 - s) * xi[:, 3:].to(f64)
+        moved = torch.linalg.solve(v_inv, (rho - rho_imu)[..., None])[..., 0]  # t - p_imu
+        v_end = vel + g * dt + dv + c * moved / dt.clamp(min=1e-6)
+        v_next = (lie.so3_exp(omega).transpose(-1, -2) @ v_end[..., None])[..., 0]
+        return torch.cat([xi[:, :3], rho.to(xi.dtype)], dim=-1), v_next
 
     def _with_prior(self, xi: torch.Tensor, gyro_rotvec: torch.Tensor | None, t: int):
         if not self.cfg.gyro_residual:

@@ -99,7 +99,7 @@ def train_step(model, batch, state, updater: Updater, weights: LossWeights, orig
 
     from vio_bench.learned.inference import batch_inputs
 
-    state = state.detach().reset(batch.reset)
+    state = state.detach().reset(batch.reset, batch.v_origin, batch.g_origin)
     pred, new_state = model(**batch_inputs(batch), state=state)
     xi_gt, T_gt = window_targets(batch.T_W_I, batch.T_W_origin, origin)
     T_pred = predicted_poses(pred.poses, state.pose, origin)
@@ -179,7 +179,8 @@ def _reopen_curves(path: Path, rows: int):
 def _carried_values(state) -> dict[str, Any]:
     """The recurrent state carried between windows, as tensors (``VINetState``'s fields)."""
     return {"core": list(state.core), "imu": None if state.imu is None else list(state.imu),
-            "pose": state.pose, "accel_sum": state.accel_sum}
+            "pose": state.pose, "accel_sum": state.accel_sum, "velocity": state.velocity,
+            "gravity": state.gravity}
 
 
 def _carried_state(values: dict[str, Any]):
@@ -187,7 +188,8 @@ def _carried_state(values: dict[str, Any]):
 
     imu = values["imu"]
     return VINetState(tuple(values["core"]), None if imu is None else tuple(imu),
-                      values["pose"], values["accel_sum"])
+                      values["pose"], values["accel_sum"], values.get("velocity"),
+                      values.get("gravity"))
 
 
 def _remove_later_steps(out: Path, name: str, step: int) -> None:
@@ -355,7 +357,9 @@ def train_model(model, spec: DataSpec, opts: TrainOptions, out: Path | str, name
     writer = CheckpointWriter(out, name, opts.keep_checkpoints, average)
     start = time.perf_counter()
     step = epoch = ran = 0
-    state = model.initial_state(opts.batch_size)
+    # every lane resets on its first window (from its origin's velocity and gravity)
+    zeros = torch.zeros(opts.batch_size, 3, dtype=torch.float64)
+    state = model.initial_state(opts.batch_size, None, zeros, zeros)
     resumed_at: list[int] = []
     if saved is not None:
         model.load_state_dict(saved["model"])

@@ -3,8 +3,8 @@
 ``init_encoder`` loads the encoder of a flow-pretraining checkpoint
 (:mod:`vio_bench.learned.flow_pretrain`) or of a FlowNetS file
 (:mod:`vio_bench.learned.flownet_import`). ``init_weights`` loads a whole VINet/VNet
-checkpoint of the same architecture; a model that only adds a zero-initialised head
-(:data:`ADDED_HEAD_FIELDS`) may start from one without it.
+checkpoint of the same architecture; a model that only adds zero-initialised heads
+(:data:`ADDED_HEADS`) may start from one without them.
 """
 
 from __future__ import annotations
@@ -16,9 +16,11 @@ from vio_bench.core.errors import ConfigError
 
 log = logging.getLogger(__name__)
 
-# model fields that only add a zero-initialised head: ``--init-weights`` may start from a
-# model without it (the head then starts at zero and the rest is loaded)
-ADDED_HEAD_FIELDS = ("gyro_align", "align_gain")
+#: Model fields that only add a zero-initialised head, and the head's weight prefix:
+#: ``--init-weights`` may start from a model without it (the head then starts at its
+#: initial value and the rest is loaded). ``align_gain`` scales the alignment head.
+ADDED_HEADS = {"gyro_align": "align_head.", "align_gain": "align_head.",
+               "imu_translation": "imu_gain_head."}
 #: Normalisation constants a model may change when it starts from a checkpoint: the weights
 #: they act through are rescaled so that the model computes the same function at the start
 #: (``head_scale``: the se(3) head's rows; ``pose_scale_m``: the core LSTM's input weights of
@@ -67,21 +69,25 @@ def load_whole(model, path: str) -> str:
 
     source, _ = load_checkpoint(path)
     diff = sorted(k for k, v in model.cfg.to_dict().items() if source.cfg.to_dict().get(k) != v)
-    if set(diff) - set(ADDED_HEAD_FIELDS) - set(RESCALED_FIELDS):
+    if set(diff) - set(ADDED_HEADS) - set(RESCALED_FIELDS):
         raise ConfigError(f"init_weights {path}: a different model (fields differ: "
                           f"{', '.join(diff)}); start it with the same preset, kind and "
                           f"--model options")
     state = rescaled_state(source.state_dict(), source.cfg, model)
     diff = [k for k in diff if k not in RESCALED_FIELDS]
-    if diff:  # a model without the gyro alignment: every weight but the new head's
-        if source.cfg.gyro_align != "none":
+    if diff:  # a model without some head: every weight but the new heads'
+        new_heads = tuple(sorted({ADDED_HEADS[k] for k in diff}))
+        if "gyro_align" in diff and source.cfg.gyro_align != "none":
             raise ConfigError(f"init_weights {path}: its gyro_align '{source.cfg.gyro_align}' "
                               f"differs from this model's '{model.cfg.gyro_align}'")
+        if "imu_translation" in diff and source.cfg.imu_translation:
+            raise ConfigError(f"init_weights {path}: it has imu_translation, this model not")
         missing, unexpected = model.load_state_dict(state, strict=False)
-        if unexpected or any(not k.startswith("align_head.") for k in missing):
+        if unexpected or any(not k.startswith(new_heads) for k in missing):
             raise ConfigError(f"init_weights {path}: weights do not match "
                               f"(missing {missing}, unexpected {unexpected})")
-        log.info("init_weights %s: every weight but the new gyro alignment head", path)
+        log.info("init_weights %s: every weight but the new head(s) %s", path,
+                 ", ".join(h.rstrip(".") for h in new_heads))
         return "checkpoint"
     model.load_state_dict(state)
     return "checkpoint"
