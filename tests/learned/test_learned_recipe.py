@@ -78,7 +78,8 @@ def test_the_last_stage_of_each_recipe_matches_its_shipped_card(name):
         assert kept == int(min(rows, key=lambda r: float(r["val_ate_m"]))["step"])
     else:
         assert kept == int(last.carry.removeprefix("step"))
-    start = f"../checkpoints/{STREETS[name]}.pt" if name in STREETS else "previous"
+    alone = name in STREETS and len(read_recipe(name).stages) == 1
+    start = f"../checkpoints/{STREETS[name]}.pt" if alone else "previous"
     assert (last.init_weights or last.init_encoder) == start
 
 
@@ -89,7 +90,12 @@ KEPT = [("vinet", "stage1", "vinet-stage1", 1700), ("vinet", "stage2", "vinet-st
         ("vinet", "stage9", "vinet-stage9", 900), ("vinet", "stage10", "vinet-stage10", 900),
         ("vinet", "stage11", "vinet", 900), ("vinet-aug", "stage2-aug", "vinet-aug-stage2", 2000),
         ("vinet-aug", "stage3-aug", "vinet-aug", 2700), ("vnet", "vnet", "vnet", 500),
-        ("vinet-kitti", "kitti", "vinet-kitti", 800), ("vnet-kitti", "kitti", "vnet-kitti", 200)]
+        ("vinet-kitti", "kitti", "vinet-kitti-stage1", 800),
+        ("vinet-kitti", "kitti2", "vinet-kitti-stage2", 1200),
+        ("vinet-kitti", "kitti3", "vinet-kitti", 1000),
+        ("vnet-kitti", "kitti", "vnet-kitti-stage1", 800),
+        ("vnet-kitti", "kitti2", "vnet-kitti-stage2", 1200),
+        ("vnet-kitti", "kitti3", "vnet-kitti", 100)]
 
 
 @pytest.mark.parametrize(("name", "stage", "curve", "kept"), KEPT)
