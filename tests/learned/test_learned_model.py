@@ -415,6 +415,8 @@ def test_imu_translation_state_carried_frame_by_frame_and_reset():
         m(images, imu, imu_len, gyro, imu_delta=delta)
     with pytest.raises(ConfigError, match="IMU branch"):
         preset_config("tiny", "vnet", imu_translation=True)
+    with pytest.raises(ConfigError, match="imu_gain_scale"):
+        preset_config("tiny", imu_translation=True, imu_gain_scale=0.0)
 
 
 def test_imu_translation_starts_from_a_checkpoint_without_it(tmp_path):

@@ -53,7 +53,8 @@ Departures, each configurable; ``paper`` has only the first:
   translation by a learned gain ``s`` per axis, and corrects the velocity towards the
   blended translation by a second learned gain ``c``: ``t = s p_imu + (1 - s) t_net``,
   ``v <- v + g dt + dv + c (t - p_imu) / dt``. Both gains are sigmoids of a linear head on
-  the core LSTM's output that starts at zero (``s = c = 1/2``). Without it, translation comes
+  the core LSTM's output that starts at zero (``s = c = 1/2``), times ``imu_gain_scale``
+  (as ``align_gain``: the gains' logits move that many times as fast). Without it, translation comes
   from images alone, which at 96 x 128 show about a pixel of parallax per pair.
 - ``imu_carry_state``: the IMU LSTM runs continuously at IMU rate and its state is carried
   from one frame pair to the next ("multi-rate LSTM"); ``False`` restarts it at every pair.
@@ -129,6 +130,7 @@ class ModelConfig:
         align_gain: factor of the alignment head's output, rad.
         imu_translation: blend the translation integrated from the accelerometer with the
             network's (``vinet`` only).
+        imu_gain_scale: factor of the gain head's output (its logits).
     """
 
     kind: str = "vinet"
@@ -151,6 +153,7 @@ class ModelConfig:
     gyro_align: str = "none"
     align_gain: float = 20.0
     imu_translation: bool = False
+    imu_gain_scale: float = 1.0
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
@@ -169,6 +172,8 @@ class ModelConfig:
             raise ConfigError("gyro_align needs gyro_residual (it rotates the gyro prior)")
         if self.imu_translation and not self.use_imu:
             raise ConfigError("imu_translation needs the IMU branch (kind 'vinet')")
+        if not self.imu_gain_scale > 0:
+            raise ConfigError(f"imu_gain_scale must be > 0, got {self.imu_gain_scale}")
         if not self.align_gain > 0:
             raise ConfigError(f"align_gain must be > 0, got {self.align_gain}")
         if len(self.input_hw) != 2 or min(self.input_hw) < 8:

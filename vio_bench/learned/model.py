@@ -408,7 +408,7 @@ class VINet(nn.Module):
         delta = delta.to(f64)
         dv, dp, dt = delta[:, :3], delta[:, 3:6], delta[:, 6:7]
         p_imu = vel * dt + 0.5 * g * dt * dt + dp
-        gains = torch.sigmoid(self.imu_gain_head(out)).to(f64)
+        gains = torch.sigmoid(self.imu_gain_head(out) * self.cfg.imu_gain_scale).to(f64)
         s, c = gains[:, :3], gains[:, 3:]
         omega = xi[:, :3].to(f64)
         v_inv = lie.left_jacobian_inv(omega)

@@ -20,7 +20,7 @@ log = logging.getLogger(__name__)
 #: ``--init-weights`` may start from a model without it (the head then starts at its
 #: initial value and the rest is loaded). ``align_gain`` scales the alignment head.
 ADDED_HEADS = {"gyro_align": "align_head.", "align_gain": "align_head.",
-               "imu_translation": "imu_gain_head."}
+               "imu_translation": "imu_gain_head.", "imu_gain_scale": "imu_gain_head."}
 #: Normalisation constants a model may change when it starts from a checkpoint: the weights
 #: they act through are rescaled so that the model computes the same function at the start
 #: (``head_scale``: the se(3) head's rows; ``pose_scale_m``: the core LSTM's input weights of
