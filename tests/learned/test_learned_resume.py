@@ -85,6 +85,21 @@ def test_a_run_with_other_settings_does_not_continue(tmp_path, monkeypatch):
     assert [int(r["step"]) for r in csv.DictReader(open(res.curves))] == [0, 2]
 
 
+def test_a_field_added_since_the_save_at_its_default_does_not_block_the_resume(tmp_path):
+    from vio_bench.learned.resume import load_resume, save_resume
+
+    now = {"name": "vinet", "model": {"kind": "vinet", "imu_translation": False},
+           "training": {"lr": 1e-4, "window": 16}}
+    older = {"name": "vinet", "model": {"kind": "vinet"}, "training": {"lr": 1e-4}}
+    path = tmp_path / "r.pt"
+    save_resume(path, {"settings": older, "step": 3})
+    assert load_resume(path, now)["step"] == 3  # both new fields at their defaults
+    with pytest.raises(ConfigError, match="imu_translation"):
+        load_resume(path, {**now, "model": {"kind": "vinet", "imu_translation": True}})
+    with pytest.raises(ConfigError, match="window"):
+        load_resume(path, {**now, "training": {"lr": 1e-4, "window": 8}})
+
+
 def test_the_batcher_continues_from_its_state():
     seqs = [simulate("euroc-like", s, 3.0, resolution=(80, 60)) for s in (1, 2)]
     cache = FrameCache((48, 64))

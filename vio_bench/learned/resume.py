@@ -10,7 +10,8 @@ and ``N/2`` steps plus a resumed ``N/2`` end with the same weights (to float tol
 
 The file also holds the run's settings (:func:`settings_of`); a run with other settings does
 not continue from it. Settings that do not change the arithmetic's order (threads, data-loading
-workers) may differ.
+workers) may differ, and a model field or training option added after the file was written
+counts as the same when this run has it at its default (the neutral value a new field has).
 """
 
 from __future__ import annotations
@@ -42,6 +43,30 @@ def settings_of(card_base: dict[str, Any], model_cfg: dict[str, Any]) -> dict[st
            "seed": card_base["seed"], "model": model_cfg,
            "preset": card_base.get("preset")}
     return json.loads(json.dumps(rec, default=str, sort_keys=True))
+
+
+def _with_new_defaults(saved: Any, now: dict[str, Any]) -> Any:
+    """``saved`` with the model fields and training options it lacks filled in, where this
+    run has them at their defaults: a field added by a later version of the code."""
+    from dataclasses import MISSING, fields
+
+    from vio_bench.learned.config import ModelConfig
+    from vio_bench.learned.train_options import option_defaults
+
+    if not isinstance(saved, dict):
+        return saved
+    defaults = {
+        "model": {f.name: f.default for f in fields(ModelConfig) if f.default is not MISSING},
+        "training": option_defaults(),
+    }
+    out = dict(saved)
+    for section, values in json.loads(json.dumps(defaults, default=str)).items():
+        mine, theirs = now.get(section), saved.get(section)
+        if not (isinstance(mine, dict) and isinstance(theirs, dict)):
+            continue
+        out[section] = {**{k: v for k, v in values.items()
+                           if k not in theirs and mine.get(k) == v}, **theirs}
+    return out
 
 
 def _differences(saved: Any, now: Any, prefix: str = "") -> list[str]:
@@ -77,7 +102,7 @@ def load_resume(path: Path, settings: dict[str, Any]) -> dict[str, Any]:
         raise ConfigError(f"{path}: not a readable resume file ({exc})") from None
     if not isinstance(state, dict) or state.get("format") != FORMAT:
         raise ConfigError(f"{path}: not a resume file of format {FORMAT}")
-    diff = _differences(state.get("settings"), settings)
+    diff = _differences(_with_new_defaults(state.get("settings"), settings), settings)
     if diff:
         shown = "; ".join(diff[:6]) + ("; ..." if len(diff) > 6 else "")
         raise ConfigError(f"{path} was written by a run with other settings, so this run "
