@@ -22,6 +22,7 @@ import numpy as np
 
 from vio_bench.core import se3, so3
 from vio_bench.core.errors import ConfigError
+from vio_bench.core.timeutil import ns_to_sec
 from vio_bench.core.types import Sequence
 
 log = logging.getLogger(__name__)
@@ -58,104 +59,93 @@ def pair_bounds(t_imu_ns: np.ndarray, t_frames_ns: np.ndarray) -> tuple[np.ndarr
     return starts, ends
 
 
-def integrate_gyro(
-    t_imu_ns: np.ndarray, gyro: np.ndarray, t_frames_ns: np.ndarray
-) -> np.ndarray:
-    """Rotation of the body between consecutive frames from the gyro alone (causal).
+def integrate_pairs(
+    t_imu_ns: np.ndarray, gyro: np.ndarray, t_frames_ns: np.ndarray,
+    accel: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """Motion of the body over each frame pair from the IMU alone (causal).
 
     The rate at a sample time is that sample; at a frame time it is the last sample at or
-    before it (zero before the first sample); each piece between consecutive knots (samples
-    and frame times) turns at the mean of its two end rates, and the pieces of a pair are
-    composed in order. Only samples up to ``t_k`` enter pair ``k``.
-
-    Args:
-        t_imu_ns: ``(N,)`` IMU stamps.
-        gyro: ``(N, 3)`` rates, rad/s, in the IMU's own frame.
-        t_frames_ns: ``(M,)`` frame times (IMU clock).
-
-    Returns:
-        ``(M, 3)`` rotation vectors of ``R_I(k-1)_I(k)`` (rad); row 0 is zero.
-    """
-    t_imu = np.asarray(t_imu_ns, dtype=np.int64)
-    g = np.asarray(gyro, dtype=np.float64).reshape(-1, 3)
-    tf = np.asarray(t_frames_ns, dtype=np.int64)
-    M = tf.shape[0]
-    out = np.zeros((M, 3))
-    if M < 2 or t_imu.size == 0:
-        return out
-    inside = (t_imu > tf[0]) & (t_imu <= tf[-1])
-    knots = np.union1d(tf, t_imu[inside])
-    last = np.searchsorted(t_imu, knots, side="right") - 1
-    rate = np.where((last >= 0)[:, None], g[np.clip(last, 0, None)], 0.0)
-    seg_rv = 0.5 * (rate[:-1] + rate[1:]) * (np.diff(knots) / 1e9)[:, None]
-    seg_R = so3.exp(seg_rv)  # (S, 3, 3)
-    # pair k covers the segments between knots index(t_(k-1)) and index(t_k)
-    kpos = np.searchsorted(knots, tf)
-    first, count = kpos[:-1], np.diff(kpos)
-    R = np.broadcast_to(np.eye(3), (M - 1, 3, 3)).copy()
-    for j in range(int(count.max()) if count.size else 0):
-        m = count > j
-        R[m] = R[m] @ seg_R[first[m] + j]
-    out[1:] = so3.log(R)
-    return out
-
-
-def integrate_accel(
-    t_imu_ns: np.ndarray, gyro: np.ndarray, accel: np.ndarray, t_frames_ns: np.ndarray
-) -> np.ndarray:
-    """Velocity and position increments of each frame pair from the IMU alone (causal).
-
-    The same knots and held rates as :func:`integrate_gyro`: on each piece the rotation turns
-    at the mean of its end rates and the specific force is the mean of its end values, taken
-    at the piece's mid rotation. Relative to the body frame ``I(k-1)`` at the pair's start and
+    before it (zero before the first sample); the same holds for the specific force. Each
+    piece between consecutive knots (samples and frame times) turns at the mean of its two end
+    rates, and the pieces of a pair are composed in order; its specific force is the mean of
+    its end values, taken at the piece's mid rotation. Only samples up to ``t_k`` enter pair
+    ``k``. The increments are relative to the body frame ``I(k-1)`` at the pair's start and
     without gravity (a preintegrated delta): with velocity ``v`` and gravity ``g`` in that
     frame, the body moves ``v dt + g dt^2 / 2 + dp`` over the pair and ends with velocity
     ``v + g dt + dv``.
 
     Args:
         t_imu_ns: ``(N,)`` IMU stamps.
-        gyro, accel: ``(N, 3)`` rates (rad/s) and specific force (m/s^2) in the IMU frame.
+        gyro: ``(N, 3)`` rates, rad/s, in the IMU's own frame.
         t_frames_ns: ``(M,)`` frame times (IMU clock).
+        accel: ``(N, 3)`` specific force, m/s^2, or ``None`` for the rotation alone.
 
     Returns:
-        ``(M, 7)``: ``dv`` (m/s), ``dp`` (m) and ``dt`` (s) of each pair; row 0 is zero.
+        ``(rotvec, delta)``: ``(M, 3)`` rotation vectors of ``R_I(k-1)_I(k)`` (rad) and, with
+        ``accel``, ``(M, 7)`` ``dv`` (m/s), ``dp`` (m) and ``dt`` (s) of each pair (else
+        ``None``); row 0 is zero.
     """
     t_imu = np.asarray(t_imu_ns, dtype=np.int64)
     g = np.asarray(gyro, dtype=np.float64).reshape(-1, 3)
-    a = np.asarray(accel, dtype=np.float64).reshape(-1, 3)
     tf = np.asarray(t_frames_ns, dtype=np.int64)
     M = tf.shape[0]
-    out = np.zeros((M, 7))
+    rotvec = np.zeros((M, 3))
+    delta = None if accel is None else np.zeros((M, 7))
     if M < 2:
-        return out
-    out[1:, 6] = np.diff(tf) / 1e9
+        return rotvec, delta
+    if delta is not None:
+        delta[1:, 6] = ns_to_sec(np.diff(tf))
     if t_imu.size == 0:
-        return out
+        return rotvec, delta
     inside = (t_imu > tf[0]) & (t_imu <= tf[-1])
     knots = np.union1d(tf, t_imu[inside])
     last = np.searchsorted(t_imu, knots, side="right") - 1
     have = (last >= 0)[:, None]
-    rate = np.where(have, g[np.clip(last, 0, None)], 0.0)
-    force = np.where(have, a[np.clip(last, 0, None)], 0.0)
-    h = (np.diff(knots) / 1e9)[:, None]
+    held = np.clip(last, 0, None)
+    rate = np.where(have, g[held], 0.0)
+    h = ns_to_sec(np.diff(knots))[:, None]
     w_mid = 0.5 * (rate[:-1] + rate[1:])
-    f_mid = 0.5 * (force[:-1] + force[1:])
     seg_R = so3.exp(w_mid * h)
-    half_R = so3.exp(0.5 * w_mid * h)
+    if delta is not None:
+        force = np.where(have, np.asarray(accel, dtype=np.float64).reshape(-1, 3)[held], 0.0)
+        f_mid = 0.5 * (force[:-1] + force[1:])
+        half_R = so3.exp(0.5 * w_mid * h)
+        dv = np.zeros((M - 1, 3))
+        dp = np.zeros((M - 1, 3))
+    # pair k covers the pieces between knots index(t_(k-1)) and index(t_k)
     kpos = np.searchsorted(knots, tf)
     first, count = kpos[:-1], np.diff(kpos)
     R = np.broadcast_to(np.eye(3), (M - 1, 3, 3)).copy()
-    dv = np.zeros((M - 1, 3))
-    dp = np.zeros((M - 1, 3))
     for j in range(int(count.max()) if count.size else 0):
         m = count > j
         s = first[m] + j
-        f = np.einsum("kij,kj->ki", R[m] @ half_R[s], f_mid[s])
-        dp[m] += dv[m] * h[s] + 0.5 * f * h[s] ** 2
-        dv[m] += f * h[s]
+        if delta is not None:
+            f = np.einsum("kij,kj->ki", R[m] @ half_R[s], f_mid[s])
+            dp[m] += dv[m] * h[s] + 0.5 * f * h[s] ** 2
+            dv[m] += f * h[s]
         R[m] = R[m] @ seg_R[s]
-    out[1:, :3], out[1:, 3:6] = dv, dp
-    return out
+    rotvec[1:] = so3.log(R)
+    if delta is not None:
+        delta[1:, :3], delta[1:, 3:6] = dv, dp
+    return rotvec, delta
+
+
+def integrate_gyro(
+    t_imu_ns: np.ndarray, gyro: np.ndarray, t_frames_ns: np.ndarray
+) -> np.ndarray:
+    """The rotation of each frame pair alone (:func:`integrate_pairs`): ``(M, 3)`` rotation
+    vectors of ``R_I(k-1)_I(k)`` (rad); row 0 is zero."""
+    return integrate_pairs(t_imu_ns, gyro, t_frames_ns)[0]
+
+
+def integrate_accel(
+    t_imu_ns: np.ndarray, gyro: np.ndarray, accel: np.ndarray, t_frames_ns: np.ndarray
+) -> np.ndarray:
+    """The velocity and position increments of each frame pair alone
+    (:func:`integrate_pairs`): ``(M, 7)`` ``dv`` (m/s), ``dp`` (m) and ``dt`` (s); row 0 is
+    zero."""
+    return integrate_pairs(t_imu_ns, gyro, t_frames_ns, accel)[1]
 
 
 def gt_velocity_gravity(seq: Sequence, t_ns: np.ndarray, T_W_I: np.ndarray
@@ -280,8 +270,7 @@ def prepare_sequence(
     if imu_bias != "none":
         st = seq.initial_state(int(t[0]))
         imu = imu - bias_vector(st.gyro_bias, st.accel_bias, imu_bias)
-    rotvec = integrate_gyro(seq.imu.t_ns, imu[:, :3], t)
-    delta = integrate_accel(seq.imu.t_ns, imu[:, :3], imu[:, 3:], t)
+    rotvec, delta = integrate_pairs(seq.imu.t_ns, imu[:, :3], t, imu[:, 3:])
     imu = imu.astype(np.float32)
     T = v_I = g_I = None
     gt = seq.groundtruth

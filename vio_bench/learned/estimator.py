@@ -84,7 +84,7 @@ class StepRunner:
         """
         import torch
 
-        from vio_bench.learned.data import integrate_accel, integrate_gyro
+        from vio_bench.learned.data import integrate_pairs
 
         n = int(imu_t_ns.shape[0])
         self.n_imu += n
@@ -92,16 +92,16 @@ class StepRunner:
         x[0, 0, :n] = imu
         if before is not None:
             t_all = np.concatenate([[before[0]], imu_t_ns]).astype(np.int64)
-            g_all = np.concatenate([before[1][None, :3], imu[:, :3]])
+            s_all = np.concatenate([before[1][None], imu])
         else:
-            t_all, g_all = np.asarray(imu_t_ns, np.int64), imu[:, :3]
-        pair = np.array([t_prev_ns, t_ns], np.int64)
-        rv = integrate_gyro(t_all, g_all, pair)[1]
-        delta = None
-        if self.model.cfg.imu_translation:
-            a_all = (np.concatenate([before[1][None, 3:], imu[:, 3:]]) if before is not None
-                     else imu[:, 3:])
-            delta = torch.from_numpy(integrate_accel(t_all, g_all, a_all, pair)[1:])[None]
+            t_all, s_all = np.asarray(imu_t_ns, np.int64), imu
+        s_all = s_all.reshape(-1, 6)
+        accel = s_all[:, 3:] if self.model.cfg.imu_translation else None
+        rv, delta = integrate_pairs(t_all, s_all[:, :3], np.array([t_prev_ns, t_ns], np.int64),
+                                    accel)
+        rv = rv[1]
+        if delta is not None:
+            delta = torch.from_numpy(delta[1:])[None]
         images = torch.from_numpy(np.stack([img_prev, img]))[None]
         with torch.no_grad():
             out, self.state = self.model(
