@@ -46,6 +46,12 @@ def tiny_results(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 @pytest.fixture
+def sweep():
+    """:func:`sweep_doubles`, for a test that adds runs to a copy of ``tiny_results``."""
+    return sweep_doubles
+
+
+@pytest.fixture
 def tiny_datasets():
     """The dataset registry holding the doubles' ``tiny`` dataset (for ground truth)."""
     return doubles.datasets()

@@ -6,6 +6,7 @@ import csv
 import json
 import platform
 import re
+import shutil
 from html.parser import HTMLParser
 
 import numpy
@@ -130,7 +131,8 @@ def test_traceability_lists_every_job_of_every_cell(made, tiny_results):
         if r["status"] == "done":
             assert float(p["value"]) == pytest.approx(r["metrics"]["ate_posyaw"])
     doc = json.loads((out / "provenance.json").read_text())
-    assert {r["run_id"] for r in doc["runs"]} == {r["run_id"] for r in store.runs()}
+    assert {r["run_id"] for r in doc["runs"]} == {by_id[j]["run_id"] for c in doc["cells"]
+                                                  for j in c["job_ids"]}
     cell = next(c for c in doc["cells"] if c["table"] == "calibration"
                 and c["estimator"] == "noisy-truth" and c["column"] == "10°")
     assert cell["n"] == 4 and len(cell["job_ids"]) == 4
@@ -192,3 +194,17 @@ def test_the_runs_list_folds_runs_that_found_nothing_to_do():
     assert grid[2][-1] == "2 done, 0 failed, 2 skipped (2 stale rows run again)"
     assert grid[3][-1] == "unfinished"
     assert grid[4][-1] == "every job already in the store"
+
+
+def test_provenance_lists_only_the_runs_that_wrote_its_rows(tiny_results, sweep, tmp_path):
+    import runner_doubles as doubles
+
+    res = tmp_path / "res"
+    shutil.copytree(tiny_results, res)
+    before = {r["run_id"] for r in ResultsStore(res).runs()}
+    sweep(res, ["noisy-truth"])  # every job is done: these runs write no row
+    store = ResultsStore(res)
+    assert len(store.runs()) > len(before)
+    report(res, tmp_path / "rep", datasets=doubles.datasets())
+    doc = json.loads((tmp_path / "rep" / "provenance.json").read_text())
+    assert {r["run_id"] for r in doc["runs"]} == before

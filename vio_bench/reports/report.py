@@ -15,7 +15,7 @@ The folder (what ``vio-bench report`` writes)::
     provenance.csv        one line per (table cell, store row): job id (spec hash), run id,
                           status, sequence, seed, perturbation, metric value, failure
                           reason, trajectory file (relative to the results folder)
-    provenance.json       the store's runs and, per cell, its job ids and run ids
+    provenance.json       the runs that wrote the cited rows; per cell, its job ids and run ids
 
 A table or figure whose data the store lacks is a placeholder section that says why; nothing
 is left out silently. Tables show the paper's layout (0/5/10/15°; 0/5/10/20/50/100 ms and
@@ -274,8 +274,11 @@ def _provenance(out: Path, tables: list[TableItem], rows: list[dict[str, Any]],
     w.writerow(_PROV_COLUMNS)
     w.writerows(lines)
     (out / "provenance.csv").write_text(buf.getvalue(), encoding="utf-8")
+    # the runs that wrote a cited row: a store's every invocation (most of which found their
+    # jobs done) would grow this file by each rerun of the report's sweeps
+    wrote = {by_id[jid].get("run_id") for cell in cells for jid in cell["job_ids"]}
     runs_out = [{k: r.get(k) for k in ("run_id", "started_at", "finished_at", "config",
-                                       "summary")} for r in runs]
+                                       "summary")} for r in runs if r["run_id"] in wrote]
     (out / "provenance.json").write_text(json.dumps(
         {"metric": metric, "runs": runs_out, "cells": cells}, indent=1, default=str),
         encoding="utf-8")
