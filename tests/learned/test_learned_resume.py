@@ -66,6 +66,8 @@ def test_a_stopped_run_continues_exactly(tmp_path, monkeypatch):
         for k in wa:
             torch.testing.assert_close(wb[k], wa[k], rtol=0, atol=1e-6)
     assert _curves(parts.curves) == _curves(whole.curves)
+    # the rows kept from before the stop keep the csv writer's line endings
+    assert open(parts.curves, "rb").read().count(b"\r\n") == len(_curves(whole.curves)) + 1
     assert parts.best_val_ate_m == pytest.approx(whole.best_val_ate_m, abs=1e-9)
     assert raw_parts["resumed_at_steps"] == [6]
 

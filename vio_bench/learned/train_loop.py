@@ -168,11 +168,12 @@ class CurveLog:
 def _reopen_curves(path: Path, rows: int):
     """``path`` cut back to its header and first ``rows`` rows (what a saved state had
     written), open for appending."""
-    lines = path.read_text().splitlines(keepends=True) if path.is_file() else []
+    # bytes, so that the csv writer's line endings stay as written
+    lines = path.read_bytes().splitlines(keepends=True) if path.is_file() else []
     if len(lines) < rows + 1:
         raise ConfigError(f"{path}: {max(len(lines) - 1, 0)} curve rows, the saved state "
                           f"wrote {rows}")
-    path.write_text("".join(lines[: rows + 1]))
+    path.write_bytes(b"".join(lines[: rows + 1]))
     return open(path, "a", newline="")
 
 
