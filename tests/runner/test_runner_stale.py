@@ -211,22 +211,22 @@ def test_rows_made_on_other_simulated_data_are_run_again(tmp_path):
     assert len(doubles.markers(marks)) == 4
 
 
-def test_the_simulator_fingerprints_its_sequences_by_its_code():
+def test_the_simulator_fingerprints_its_sequences_by_its_data_version():
+    from vio_bench.datasets.synthetic.data_version import DATA_VERSION
     from vio_bench.datasets.synthetic.dataset import SyntheticDataset
-    from vio_bench.datasets.synthetic.frame_cache import render_fingerprint
 
     ds = SyntheticDataset()
-    assert ds.fingerprint("test-0") == f"simulator.{render_fingerprint()}"
+    assert ds.fingerprint("test-0") == f"simulator.{DATA_VERSION}"
     with pytest.raises(Exception, match="bad synthetic sequence name"):
         ds.fingerprint("nope")
 
 
-def test_semireal_sequences_are_fingerprinted_by_the_renderer(tmp_path):
+def test_semireal_sequences_are_fingerprinted_by_the_simulators_data_version(tmp_path):
     from vio_bench.core.errors import ConfigError
     from vio_bench.datasets.semireal import SemirealDataset
-    from vio_bench.datasets.synthetic.frame_cache import render_fingerprint
+    from vio_bench.datasets.synthetic.data_version import DATA_VERSION
 
     ds = SemirealDataset({"V1_01_easy": tmp_path})
-    assert ds.fingerprint("V1_01_easy").endswith(f".{render_fingerprint()}")
+    assert ds.fingerprint("V1_01_easy").endswith(f".{DATA_VERSION}")
     with pytest.raises(ConfigError, match="unknown semireal sequence"):
         ds.fingerprint("V2")

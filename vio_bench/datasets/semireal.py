@@ -165,15 +165,16 @@ class SemirealDataset:
                                                                    DEFAULT_MARGIN_M))
 
     def fingerprint(self, name: str) -> str:
-        """The renderer's code version and this module's (the real streams are read as they
-        are on disk): a result stored under another one was made on other frames."""
+        """This module's code version and the simulator's data version (the real streams are
+        read as they are on disk): a result stored under another one was made on other
+        frames."""
         import hashlib
 
-        from vio_bench.datasets.synthetic.frame_cache import render_fingerprint
+        from vio_bench.datasets.synthetic.data_version import DATA_VERSION
 
         self.check_name(name)
         own = hashlib.sha256(Path(__file__).read_bytes()).hexdigest()[:16]
-        return f"semireal.{own}.{render_fingerprint()}"
+        return f"semireal.{own}.{DATA_VERSION}"
 
 
 def open_semireal_dataset(arg: str | None) -> SemirealDataset:

@@ -340,16 +340,17 @@ class SemirealKittiDataset:
             imu_noise=bool(_number(self.options, "imu_noise", 1, int)))
 
     def fingerprint(self, name: str) -> str:
-        """This module's, the street builder's and the renderer's code versions."""
+        """This module's and the street builder's code versions, and the simulator's data
+        version."""
         import hashlib
 
         from vio_bench.datasets.synthetic import street_along
-        from vio_bench.datasets.synthetic.frame_cache import render_fingerprint
+        from vio_bench.datasets.synthetic.data_version import DATA_VERSION
 
         self.check_name(name)
         h = hashlib.sha256(Path(__file__).read_bytes())
         h.update(Path(street_along.__file__).read_bytes())
-        return f"semireal-kitti.{h.hexdigest()[:16]}.{render_fingerprint()}"
+        return f"semireal-kitti.{h.hexdigest()[:16]}.{DATA_VERSION}"
 
 
 def open_semireal_kitti_dataset(arg: str | None) -> SemirealKittiDataset:

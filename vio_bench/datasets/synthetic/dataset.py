@@ -161,12 +161,12 @@ class SyntheticDataset:
         self.resolve(name)
 
     def fingerprint(self, name: str) -> str:
-        """The simulator's code version (the hash of the generating and rendering modules'
-        source): a result stored for ``name`` under another one was made on other data."""
-        from vio_bench.datasets.synthetic.frame_cache import render_fingerprint
+        """The simulator's data version (:mod:`~.data_version`): a result stored for ``name``
+        under another one was made on other data."""
+        from vio_bench.datasets.synthetic.data_version import data_fingerprint
 
         self.resolve(name)  # a bad name raises here as in load
-        return f"simulator.{render_fingerprint()}"
+        return data_fingerprint()
 
     def prepare(self, name: str) -> bool:
         """Render sequence ``name``'s frames once into the on-disk frame cache, so that the
