@@ -33,6 +33,8 @@ CASES: dict[str, dict] = {
     "kitti-like test-0": {"preset": "kitti-like", "split": ("test", 0), "duration_s": 60.0},
     "kitti-like train-3 distortion": {"preset": "kitti-like", "split": ("train", 3),
                                       "distortion": True},
+    "kitti-like test-1 traffic": {"preset": "kitti-like", "split": ("test", 1),
+                                  "duration_s": 40.0, "traffic": True},
 }
 DURATION_S = 2.0  # unless the case says
 SAMPLES = 50  # IMU and ground-truth rows kept per case, evenly spaced

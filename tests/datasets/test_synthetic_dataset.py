@@ -74,7 +74,8 @@ def test_cache_key_covers_every_option():
     assert cache_mod.cache_key(dict(base)) == key
     changes = {"seed": 2, "duration_ns": 11, "imu_noise": False, "resolution": [160, 120],
                "image_noise_std": 1.0, "distortion": True,
-               "truth": SensorTruth(camera_dt_ns=1).to_dict(), "preset": "kitti-like"}
+               "truth": SensorTruth(camera_dt_ns=1).to_dict(), "preset": "kitti-like",
+               "traffic": True}
     keys = {cache_mod.cache_key({**base, k: v}) for k, v in changes.items()}
     assert key not in keys and len(keys) == len(changes)
 
@@ -129,6 +130,11 @@ def test_options_change_what_they_should(tmp_path, monkeypatch):
         simulate("mars-like", SEED, 1.0)
     with pytest.raises(ConfigError):
         simulate("euroc-like", -3, 1.0)
+    with pytest.raises(ConfigError, match="traffic is an option of a car's preset"):
+        simulate("euroc-like", SEED, 1.0, traffic=True)
+    slow = simulate("kitti-like", SEED, 2.0, traffic=True)
+    assert slow.id == "synthetic/kitti-like/test-0,duration=2,traffic=1" and slow.meta["traffic"]
+    assert not simulate("kitti-like", SEED, 2.0).meta["traffic"]
 
 
 def test_meta_records_provenance(tmp_path, monkeypatch):
@@ -189,6 +195,8 @@ def test_open_dataset_parses_its_argument():
     assert (o.duration_s, o.resolution, o.image_noise_std, o.distortion, o.imu_noise) == (
         20.0, (160, 120), 1.5, True, False)
     assert open_dataset("val").split == "val"
+    assert open_dataset("kitti-like/train,traffic=1").options.traffic
+    assert not open_dataset("kitti-like/train").options.traffic
     assert ds.resolve("kitti-like/seed-7") == ("kitti-like", 7, 20.0)
     assert ds.resolve("synthetic/euroc-like/test-1")[1] == SPLIT_SEED_BASE["test"] + 1
     for bad in ("mars-like", "euroc-like/holdout", "euroc-like,speed=3", "euroc-like,duration"):

@@ -179,3 +179,17 @@ def test_kitti_like_imu_rate_and_gravity(cache_env):
     assert np.mean(seq.imu.accel[:, 2]) == pytest.approx(9.81, abs=0.3)
     idx, p, _ = _rk4_strapdown(seq)
     assert np.linalg.norm(p - seq.groundtruth.trajectory.p[idx], axis=1).max() < 0.02
+
+
+def test_noiseless_imu_integrates_to_groundtruth_through_stops(cache_env):
+    seq = simulate("kitti-like", SEED, 30.0, imu_noise=False, traffic=True)
+    assert "traffic=1" in seq.id
+    speed = np.linalg.norm(seq.groundtruth.v_W, axis=1)
+    assert speed.min() < 0.5 * get_preset("kitti-like").dynamics.min_speed  # it slows down
+    idx, p, q = _rk4_strapdown(seq)
+    gt = seq.groundtruth.trajectory
+    pos_err = np.linalg.norm(p - gt.p[idx], axis=1)
+    rot_err = so3.angle_between(so3.quat_to_matrix(q), so3.quat_to_matrix(gt.q_xyzw[idx]))
+    assert gt.path_length() > 100.0
+    assert pos_err.max() < 0.05
+    assert np.degrees(rot_err.max()) < 0.01

@@ -98,3 +98,43 @@ def test_kitti_like_dynamics(seed):
     assert np.degrees(np.arccos(np.clip(cosang, -1, 1))).max() < 3.0
     assert world.clearance(k.p_W + k.R_W_I @ p.T_I_C[:3, 3]).min() > 0.7  # clear of buildings
     assert float(np.sum(speed) * 0.01) > 300.0  # at least 300 m in a minute
+
+
+@pytest.mark.parametrize("seed", KITTI_SEEDS)
+def test_traffic_drives_the_same_route_with_stops(seed):
+    p = get_preset("kitti-like")
+    base = preset_trajectory("kitti-like", seed, 60.0)
+    traj = preset_trajectory("kitti-like", seed, 60.0, traffic=True)
+    assert traj.t_end_s >= 60.0
+    t = np.arange(0.0, 60.0, 0.01)
+    k = traj.kinematics(t)
+    speed = np.linalg.norm(k.v_W, axis=1)
+    assert speed.min() < 1e-9 or np.mean(speed < 0.5 * p.dynamics.min_speed) > 0.05
+    assert speed.max() <= p.dynamics.max_speed
+    assert np.linalg.norm(k.a_W, axis=1).max() <= p.dynamics.max_accel + 3.5  # braking
+    assert np.linalg.norm(k.omega_I, axis=1).max() <= p.dynamics.max_angular_rate
+    # on the base trajectory's path, in its orientation, at its own time tau(t) <= t
+    tau = traj.tau(t)
+    assert np.all(np.diff(tau) > -1e-12) and np.all(tau <= t + 1e-9)  # rounding only
+    on = base.kinematics(tau)
+    np.testing.assert_allclose(k.p_W, on.p_W, atol=1e-12)
+    np.testing.assert_allclose(k.R_W_I, on.R_W_I, atol=1e-12)
+
+
+def test_traffic_derivatives_match_finite_differences():
+    traj = preset_trajectory("kitti-like", 11, 60.0, traffic=True)
+    t = np.linspace(1.0, 59.0, 59)
+    h = 1e-4
+    k, kp, km = traj.kinematics(t), traj.kinematics(t + h), traj.kinematics(t - h)
+    np.testing.assert_allclose(k.v_W, (kp.p_W - km.p_W) / (2 * h), atol=1e-6)
+    np.testing.assert_allclose(k.a_W, (kp.v_W - km.v_W) / (2 * h), atol=1e-5)
+    w_fd = so3.log(np.swapaxes(km.R_W_I, 1, 2) @ kp.R_W_I) / (2 * h)
+    np.testing.assert_allclose(k.omega_I, w_fd, atol=1e-6)
+    np.testing.assert_allclose(k.omega_dot_I, (kp.omega_I - km.omega_I) / (2 * h), atol=1e-5)
+
+
+def test_traffic_is_a_car_option():
+    from vio_bench.core.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="traffic is an option of a car"):
+        preset_trajectory("euroc-like", 11, 60.0, traffic=True)

@@ -4,7 +4,8 @@ Spec (``--dataset synthetic[:ARG]``): ``ARG = [PRESET][/SPLIT][,KEY=VALUE...]``,
 ``euroc-like`` / ``kitti-like/train`` / ``euroc-like/test,duration=20,resolution=160x120``.
 Defaults: preset ``euroc-like``, split ``test``. Options: ``duration`` (seconds; default the
 split's, 60 s), ``resolution`` (``WxH``), ``image_noise`` (pixel noise std, grey levels),
-``distortion`` (0/1), ``imu_noise`` (0/1).
+``distortion`` (0/1), ``imu_noise`` (0/1), ``traffic`` (0/1; ``kitti-like`` only: the same
+route driven with stops and slow stretches, see :func:`~.motion.traffic_rate`).
 
 Sequence names: ``<split>-<k>`` (``train-0`` ... ``train-47``, ``val-0`` ... ``val-3``,
 ``test-0``, ``test-1``; any ``k`` loads, only the first ``count`` are listed) or ``seed-<N>``
@@ -36,6 +37,7 @@ class SimOptions:
     resolution: tuple[int, int] | None = None
     image_noise_std: float = 0.0
     distortion: bool = False
+    traffic: bool = False
 
 
 def _bool(key: str, value: str) -> bool:
@@ -82,10 +84,12 @@ def parse_arg(arg: str | None) -> tuple[str, str, SimOptions]:
                 kw["distortion"] = _bool(key, value)
             elif key == "imu_noise":
                 kw["imu_noise"] = _bool(key, value)
+            elif key == "traffic":
+                kw["traffic"] = _bool(key, value)
             else:
                 raise ConfigError(
                     f"unknown synthetic dataset option '{key}' in '{arg}'; known: duration, "
-                    "resolution, image_noise, distortion, imu_noise"
+                    "resolution, image_noise, distortion, imu_noise, traffic"
                 )
         except ValueError:
             raise ConfigError(
@@ -153,7 +157,7 @@ class SyntheticDataset:
         o = self.options
         return simulate(
             preset, seed, duration, imu_noise=o.imu_noise, resolution=o.resolution,
-            image_noise_std=o.image_noise_std, distortion=o.distortion,
+            image_noise_std=o.image_noise_std, distortion=o.distortion, traffic=o.traffic,
         )
 
     def check_name(self, name: str) -> None:

@@ -3,6 +3,7 @@
 Both generators draw control points of quintic B-splines (C^4 position and orientation) whose
 steps keep the speed, angular-rate and acceleration limits; a final check over the whole
 trajectory stretches time (with a warning) in the rare case that a limit is still exceeded.
+:func:`traffic_rate` slows a car's clock for stops and slow traffic (the ``traffic`` option).
 """
 
 from __future__ import annotations
@@ -253,3 +254,36 @@ def car_trajectory(
         log.warning("car trajectory stretched by %.3f to respect the limits", scale / knot_dt_s)
         dt = 1.01 * scale
     return SplineTrajectory(uniform_bspline(P, dt), uniform_bspline(ang, dt), R_F_I, True)
+
+
+RATE_DEGREE = 3  # the traffic clock's rate: C^2, so the accelerations it adds are continuous
+
+
+def traffic_rate(rng: np.random.Generator, horizon_s: float, knot_dt_s: float = 0.5):
+    """The clock rate of a car in traffic (:class:`~.trajectory.WarpedTrajectory`).
+
+    It drives as drawn (rate 1) for 6-20 s (the first time 2-12 s), then slows over 4-7 s,
+    either to a stop (half the time) or to 15-50 % of its speed, holds that for 1-8 s, and
+    speeds up again over 4-7 s. At 13 m/s the braking adds at most about 3 m/s^2.
+
+    Args:
+        rng: the traffic's random stream.
+        horizon_s: the rate is valid on at least ``[0, horizon_s]``.
+        knot_dt_s: knot spacing of the rate's cubic B-spline.
+
+    Returns:
+        1-D B-spline of the rate; its control points lie in ``[0, 1]``, so its values do.
+    """
+    n = int(np.ceil(horizon_s / knot_dt_s)) + RATE_DEGREE + 1
+    # a control point weighs most at this time (uniform knots starting at -degree * dt)
+    t_ctrl = (np.arange(n) - (RATE_DEGREE - 1) / 2.0) * knot_dt_s
+    t_k, r_k = [0.0], [1.0]  # the rate's corners: piecewise linear in time
+    t = rng.uniform(2.0, 12.0)
+    while t < horizon_s + 10.0:
+        down, hold, up = rng.uniform(4.0, 7.0), rng.uniform(1.0, 8.0), rng.uniform(4.0, 7.0)
+        level = 0.0 if rng.random() < 0.5 else rng.uniform(0.15, 0.5)
+        t_k += [t, t + down, t + down + hold, t + down + hold + up]
+        r_k += [1.0, level, level, 1.0]
+        t += down + hold + up + rng.uniform(6.0, 20.0)
+    ctrl = np.interp(t_ctrl, t_k, r_k)
+    return uniform_bspline(ctrl, knot_dt_s, RATE_DEGREE)

@@ -33,10 +33,10 @@ from vio_bench.core.types import (
 from vio_bench.datasets.synthetic import cache, frame_cache
 from vio_bench.datasets.synthetic.frames import RenderedFrames, frames_of, preset_world
 from vio_bench.datasets.synthetic.imu import SensorTruth, ideal_imu, imu_errors, measure
-from vio_bench.datasets.synthetic.motion import car_trajectory, mav_trajectory
+from vio_bench.datasets.synthetic.motion import car_trajectory, mav_trajectory, traffic_rate
 from vio_bench.datasets.synthetic.presets import Preset, get_preset, split_of_seed
 from vio_bench.datasets.synthetic.seeding import rng_for
-from vio_bench.datasets.synthetic.trajectory import SplineTrajectory
+from vio_bench.datasets.synthetic.trajectory import SplineTrajectory, WarpedTrajectory
 
 log = logging.getLogger(__name__)
 
@@ -49,13 +49,21 @@ def horizon_for(duration_s: float) -> float:
     return HORIZON_S * max(1, math.ceil(duration_s / HORIZON_S - 1e-9))
 
 
-def preset_trajectory(preset: str, seed: int, horizon_s: float) -> SplineTrajectory:
-    """The spline trajectory of ``(preset, seed)`` valid on ``[0, horizon_s]``."""
+def preset_trajectory(preset: str, seed: int, horizon_s: float,
+                      traffic: bool = False) -> SplineTrajectory | WarpedTrajectory:
+    """The trajectory of ``(preset, seed)`` valid on ``[0, horizon_s]``; with ``traffic`` (a
+    car only) the same route driven with stops and slow stretches."""
     p = get_preset(preset)
     rng = rng_for(preset, seed, "trajectory", float(horizon_s))
     if p.world == "room":
+        if traffic:
+            raise ConfigError(f"traffic is an option of a car's preset, not of {preset}")
         return mav_trajectory(preset_world(preset, seed), rng, horizon_s, p.dynamics, p.R_F_I)
-    return car_trajectory(p.grid, rng, horizon_s, p.dynamics, p.R_F_I)
+    car = car_trajectory(p.grid, rng, horizon_s, p.dynamics, p.R_F_I)
+    if not traffic:
+        return car
+    rate = traffic_rate(rng_for(preset, seed, "traffic", float(horizon_s)), car.t_end_s)
+    return WarpedTrajectory(car, rate)
 
 
 def sequence_name(preset: Preset, seed: int) -> tuple[str, str]:
@@ -72,9 +80,9 @@ def _default_duration(preset: Preset, split: str) -> float:
 
 
 def _generate(p: Preset, seed: int, duration_ns: int, truth: SensorTruth,
-              imu_noise: bool) -> dict[str, np.ndarray]:
+              imu_noise: bool, traffic: bool) -> dict[str, np.ndarray]:
     horizon = horizon_for(duration_ns / 1e9)
-    traj = preset_trajectory(p.name, seed, horizon)
+    traj = preset_trajectory(p.name, seed, horizon, traffic)
     imu_period = int(round(1e9 / p.imu_rate_hz))
     cam_period = int(round(1e9 / p.camera_rate_hz))
     t_imu = np.arange(duration_ns // imu_period + 1, dtype=np.int64) * imu_period
@@ -106,7 +114,7 @@ def _generate(p: Preset, seed: int, duration_ns: int, truth: SensorTruth,
 
 def _suffix(preset: Preset, split: str, duration_s: float, truth: SensorTruth,
             imu_noise: bool, resolution: tuple[int, int], image_noise_std: float,
-            distortion: bool) -> str:
+            distortion: bool, traffic: bool) -> str:
     parts = []
     if duration_s != _default_duration(preset, split):
         parts.append(f"duration={duration_s:g}")
@@ -116,6 +124,8 @@ def _suffix(preset: Preset, split: str, duration_s: float, truth: SensorTruth,
         parts.append(f"image_noise={image_noise_std:g}")
     if distortion:
         parts.append("distortion=1")
+    if traffic:
+        parts.append("traffic=1")
     if not imu_noise:
         parts.append("imu_noise=0")
     if not truth.is_nominal:
@@ -134,6 +144,7 @@ def simulate(
     resolution: tuple[int, int] | None = None,
     image_noise_std: float = 0.0,
     distortion: bool = False,
+    traffic: bool = False,
 ) -> Sequence:
     """Simulate one sequence (cached on disk; frames are rendered when first asked for).
 
@@ -149,6 +160,8 @@ def simulate(
         image_noise_std: std of additive Gaussian pixel noise in grey levels.
         distortion: render through the preset's radial-tangential distortion (and hand it
             over in the calibration).
+        traffic: a car's preset only: the same route, driven with stops and slow stretches
+            (:func:`~.motion.traffic_rate`).
 
     Returns:
         the sequence, id ``"synthetic/<preset>/<name>[,<non-default options>]"``.
@@ -166,6 +179,8 @@ def simulate(
         raise ConfigError(f"image_noise_std must be >= 0, got {image_noise_std!r}")
     if not isinstance(truth, SensorTruth):
         raise ConfigError("truth must be a SensorTruth")
+    if traffic and p.world != "street":
+        raise ConfigError(f"traffic is an option of a car's preset (kitti-like), not of {p.name}")
     res = tuple(int(x) for x in (resolution or p.resolution))
     if len(res) != 2:
         raise ConfigError(f"resolution must be (width, height), got {resolution!r}")
@@ -181,14 +196,16 @@ def simulate(
         "image_noise_std": float(image_noise_std),
         "distortion": bool(distortion),
     }
+    if traffic:  # absent when off: the other sequences keep their cache keys
+        params["traffic"] = True
     key = cache.cache_key(params)
     arrays = cache.load(key, params)
     if arrays is None:
-        arrays = _generate(p, seed, duration_ns, truth, imu_noise)
+        arrays = _generate(p, seed, duration_ns, truth, imu_noise, bool(traffic))
         cache.store(key, params, arrays)
     split, name = sequence_name(p, seed)
     seq_id = f"synthetic/{p.name}/{name}" + _suffix(
-        p, split, duration_s, truth, imu_noise, res, image_noise_std, distortion
+        p, split, duration_s, truth, imu_noise, res, image_noise_std, distortion, bool(traffic)
     )
     imu = ImuSeries(arrays["imu_t_ns"], arrays["gyro"], arrays["accel"])
     gt = GroundTruth(
@@ -210,6 +227,7 @@ def simulate(
         "resolution": list(res),
         "image_noise_std": float(image_noise_std),
         "distortion": bool(distortion),
+        "traffic": bool(traffic),
         "cache_key": key,
         "format_version": cache.FORMAT_VERSION,
         "world": {"kind": p.world, "seed": seed},

@@ -105,8 +105,25 @@ def euler_rates(ang: np.ndarray, d1: np.ndarray, d2: np.ndarray) -> tuple[np.nda
     return w, wd
 
 
+class _Poses:
+    """Poses from a trajectory's ``kinematics``."""
+
+    def kinematics(self, t_s: np.ndarray) -> Kinematics:
+        raise NotImplementedError
+
+    def poses(self, t_ns: np.ndarray) -> Trajectory:
+        """``T_W_I`` at stamps ``t_ns`` (int64 ns, seconds measured from 0)."""
+        k = self.kinematics(ns_to_sec(t_ns))
+        return Trajectory.from_matrices(np.asarray(t_ns), se3.make(k.R_W_I, k.p_W))
+
+    def camera_poses(self, t_ns: np.ndarray, T_I_C: np.ndarray) -> np.ndarray:
+        """``(N, 4, 4)`` camera poses ``T_W_C = T_W_I T_I_C`` at stamps ``t_ns``."""
+        k = self.kinematics(ns_to_sec(t_ns))
+        return se3.make(k.R_W_I, k.p_W) @ np.asarray(T_I_C, dtype=float)
+
+
 @dataclass(frozen=True, eq=False)
-class SplineTrajectory:
+class SplineTrajectory(_Poses):
     """A C^4 trajectory of the IMU frame (see module docstring).
 
     Attributes:
@@ -162,12 +179,49 @@ class SplineTrajectory:
             omega_dot_I=wd_F @ self.R_F_I,
         )
 
-    def poses(self, t_ns: np.ndarray) -> Trajectory:
-        """``T_W_I`` at stamps ``t_ns`` (int64 ns, seconds measured from 0)."""
-        k = self.kinematics(ns_to_sec(t_ns))
-        return Trajectory.from_matrices(np.asarray(t_ns), se3.make(k.R_W_I, k.p_W))
 
-    def camera_poses(self, t_ns: np.ndarray, T_I_C: np.ndarray) -> np.ndarray:
-        """``(N, 4, 4)`` camera poses ``T_W_C = T_W_I T_I_C`` at stamps ``t_ns``."""
-        k = self.kinematics(ns_to_sec(t_ns))
-        return se3.make(k.R_W_I, k.p_W) @ np.asarray(T_I_C, dtype=float)
+@dataclass(frozen=True, eq=False)
+class WarpedTrajectory(_Poses):
+    """``base`` on a slower clock: at time ``t`` it is where ``base`` is at ``τ(t)``.
+
+    ``τ(0) = 0`` and ``dτ/dt = rate(t)`` in ``[0, 1]``: 1 runs as ``base``, 0 stands still.
+    The path and the orientation along it are ``base``'s (a car stopped at a light still looks
+    along the street); speeds and angular rates scale by the rate, and the chain rule gives the
+    accelerations: ``a = a_base rate² + v_base rate'``, ``ω̇ = ω̇_base rate² + ω_base rate'``.
+
+    Attributes:
+        base: the trajectory on its own clock.
+        rate: 1-D spline of ``dτ/dt``, valid on ``[0, t_end_s]``, with values in ``[0, 1]``
+            (so that ``τ`` never leaves ``base``'s span).
+    """
+
+    base: SplineTrajectory
+    rate: BSpline
+
+    @property
+    def t_end_s(self) -> float:
+        return min(domain_end(self.rate), self.base.t_end_s)
+
+    def tau(self, t_s: np.ndarray) -> np.ndarray:
+        """``τ(t)``: ``base``'s time at ``t_s``."""
+        integral = self.rate.antiderivative()
+        return integral(np.asarray(t_s, dtype=float)) - integral(0.0)
+
+    def kinematics(self, t_s: np.ndarray) -> Kinematics:
+        """Exact kinematics at ``t_s`` (``(N,)`` seconds inside ``[0, t_end_s]``)."""
+        t = np.asarray(t_s, dtype=float).reshape(-1)
+        if t.size and (t.min() < 0 or t.max() > self.t_end_s + 1e-9):
+            raise ValueError(f"times outside the trajectory's span [0, {self.t_end_s}] s")
+        t = np.clip(t, 0.0, self.t_end_s)
+        r = self.rate(t)[:, None]
+        rd = self.rate(t, 1)[:, None]
+        k = self.base.kinematics(np.clip(self.tau(t), 0.0, self.base.t_end_s))
+        return Kinematics(
+            t_s=t,
+            p_W=k.p_W,
+            v_W=k.v_W * r,
+            a_W=k.a_W * r * r + k.v_W * rd,
+            R_W_I=k.R_W_I,
+            omega_I=k.omega_I * r,
+            omega_dot_I=k.omega_dot_I * r * r + k.omega_I * rd,
+        )
