@@ -38,6 +38,11 @@ from vio_bench.datasets.dataset_args import option_number, parse_dataset_arg
 
 log = logging.getLogger(__name__)
 
+# this module's data version (recorded with every result; the source hash of the module that
+# first made these sequences). A change that alters them gives it a new value and records
+# tests/datasets/data_reference.json again (vio_bench/datasets/synthetic/data_version.py).
+DATA_VERSION = "196d093dfe74de96"
+
 DEFAULT_RATE_HZ = 20.0
 DEFAULT_MARGIN_M = 1.5
 OPTIONS = ("gt", "rate", "scale", "seed", "margin")
@@ -165,16 +170,12 @@ class SemirealDataset:
                                                                    DEFAULT_MARGIN_M))
 
     def fingerprint(self, name: str) -> str:
-        """This module's code version and the simulator's data version (the real streams are
-        read as they are on disk): a result stored under another one was made on other
-        frames."""
-        import hashlib
-
-        from vio_bench.datasets.synthetic.data_version import DATA_VERSION
+        """This module's data version and the simulator's (the real streams are read as they
+        are on disk): a result stored under another one was made on other frames."""
+        from vio_bench.datasets.synthetic import data_version
 
         self.check_name(name)
-        own = hashlib.sha256(Path(__file__).read_bytes()).hexdigest()[:16]
-        return f"semireal.{own}.{DATA_VERSION}"
+        return f"semireal.{DATA_VERSION}.{data_version.DATA_VERSION}"
 
 
 def open_semireal_dataset(arg: str | None) -> SemirealDataset:

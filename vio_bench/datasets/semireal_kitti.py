@@ -49,6 +49,12 @@ from vio_bench.datasets.dataset_args import option_number, parse_dataset_arg
 
 log = logging.getLogger(__name__)
 
+# this module's data version (recorded with every result; the source hash of this module and
+# the street builder when they first made these sequences). A change that alters them gives it
+# a new value and records tests/datasets/data_reference.json again
+# (vio_bench/datasets/synthetic/data_version.py).
+DATA_VERSION = "8200d112ab05910c"
+
 OPTIONS = ("times", "segment", "scale", "seed", "knot", "imu_noise")
 PRESET = "kitti-like"
 DEFAULT_KNOT_S = 0.4
@@ -340,17 +346,12 @@ class SemirealKittiDataset:
             imu_noise=bool(_number(self.options, "imu_noise", 1, int)))
 
     def fingerprint(self, name: str) -> str:
-        """This module's and the street builder's code versions, and the simulator's data
-        version."""
-        import hashlib
-
-        from vio_bench.datasets.synthetic import street_along
-        from vio_bench.datasets.synthetic.data_version import DATA_VERSION
+        """This module's data version and the simulator's: a result stored under another one
+        was made on other data."""
+        from vio_bench.datasets.synthetic import data_version
 
         self.check_name(name)
-        h = hashlib.sha256(Path(__file__).read_bytes())
-        h.update(Path(street_along.__file__).read_bytes())
-        return f"semireal-kitti.{h.hexdigest()[:16]}.{DATA_VERSION}"
+        return f"semireal-kitti.{DATA_VERSION}.{data_version.DATA_VERSION}"
 
 
 def open_semireal_kitti_dataset(arg: str | None) -> SemirealKittiDataset:

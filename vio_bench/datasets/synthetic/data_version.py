@@ -6,12 +6,12 @@ again (docs/running.md, Staleness and fingerprints). The version names what the 
 outputs, not its source bytes, so a change that keeps every sequence and frame the same (a
 refactor, a new option that is off by default) keeps the stored rows current.
 
-``tests/datasets/test_simulator_data_version.py`` compares the simulator's output on a few
+``tests/datasets/test_data_versions.py`` compares the simulator's output on a few
 sequences (IMU, ground truth, camera poses and frames, each preset and option) with the
 reference recorded for this version. When a change alters the output on purpose, give
 :data:`DATA_VERSION` a new value and record the reference again::
 
-    python tests/datasets/simulator_reference.py --write
+    python tests/datasets/data_reference.py --write
 
 The caches (:mod:`.cache`, :mod:`.frame_cache`) stay keyed by the source code: a cached
 array never outlives the code that made it.
