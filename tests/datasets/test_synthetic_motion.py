@@ -14,10 +14,7 @@ EUROC_SEEDS = [split_seed("test", 0), split_seed("test", 1), split_seed("train",
 KITTI_SEEDS = [split_seed("test", 0), split_seed("test", 1)]
 
 
-@pytest.mark.parametrize("preset", ["euroc-like", "kitti-like"])
-def test_analytic_derivatives_match_finite_differences(preset):
-    traj = preset_trajectory(preset, 11, 60.0)
-    t = np.linspace(1.0, 59.0, 37)
+def _assert_derivatives_match_finite_differences(traj, t):
     h = 1e-4
     k, kp, km = traj.kinematics(t), traj.kinematics(t + h), traj.kinematics(t - h)
     np.testing.assert_allclose(k.v_W, (kp.p_W - km.p_W) / (2 * h), atol=1e-6)
@@ -27,6 +24,12 @@ def test_analytic_derivatives_match_finite_differences(preset):
     np.testing.assert_allclose(k.omega_I, w_fd, atol=1e-6)
     np.testing.assert_allclose(k.omega_dot_I, (kp.omega_I - km.omega_I) / (2 * h), atol=1e-5)
     assert so3.is_rotation(k.R_W_I, tol=1e-9)
+
+
+@pytest.mark.parametrize("preset", ["euroc-like", "kitti-like"])
+def test_analytic_derivatives_match_finite_differences(preset):
+    traj = preset_trajectory(preset, 11, 60.0)
+    _assert_derivatives_match_finite_differences(traj, np.linspace(1.0, 59.0, 37))
 
 
 def test_euler_rate_formulas():
@@ -123,14 +126,7 @@ def test_traffic_drives_the_same_route_with_stops(seed):
 
 def test_traffic_derivatives_match_finite_differences():
     traj = preset_trajectory("kitti-like", 11, 60.0, traffic=True)
-    t = np.linspace(1.0, 59.0, 59)
-    h = 1e-4
-    k, kp, km = traj.kinematics(t), traj.kinematics(t + h), traj.kinematics(t - h)
-    np.testing.assert_allclose(k.v_W, (kp.p_W - km.p_W) / (2 * h), atol=1e-6)
-    np.testing.assert_allclose(k.a_W, (kp.v_W - km.v_W) / (2 * h), atol=1e-5)
-    w_fd = so3.log(np.swapaxes(km.R_W_I, 1, 2) @ kp.R_W_I) / (2 * h)
-    np.testing.assert_allclose(k.omega_I, w_fd, atol=1e-6)
-    np.testing.assert_allclose(k.omega_dot_I, (kp.omega_I - km.omega_I) / (2 * h), atol=1e-5)
+    _assert_derivatives_match_finite_differences(traj, np.linspace(1.0, 59.0, 59))
 
 
 def test_traffic_is_a_car_option():
