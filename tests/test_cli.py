@@ -14,6 +14,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 from typer.testing import CliRunner
 
@@ -69,6 +70,8 @@ def test_cli_defaults_match_the_library():
         (["eval", "--ref", "{tmp}/a.txt", "--est", "{tmp}/b.txt"], "error: "),
         (["eval", "{tmp}/a.txt", "{tmp}/b.txt"], "error: "),
         (["data", "info", "{tmp}/nowhere"], "error: "),
+        (["data", "make", "synthetic", "--out", "{tmp}/x", "--traffic"],
+         "error: traffic is an option of a car's preset (kitti-like), not of euroc-like"),
         (["estimators", "--name", "no-such-estimator"],
          "error: unknown estimator 'no-such-estimator'; known: "),
     ],
@@ -315,3 +318,18 @@ def test_train_resume_continues_the_run_in_a_folder(tmp_path):
     both = invoke("train", "vinet", "--resume", str(tmp_path), "--out", str(tmp_path / "x"),
                   *flags)
     assert both.exit_code != 0 and "drop --out" in both.output
+
+
+def test_data_make_writes_a_sequence_in_traffic(tmp_path):
+    from vio_bench.datasets.euroc import read_euroc
+
+    def min_speed(*flags):
+        out = tmp_path / ("seq" + "".join(flags))
+        result = invoke("data", "make", "synthetic", "--preset", "kitti-like", *flags,
+                        "--duration", "20", "--out", str(out))
+        assert result.exit_code == 0, result.output
+        gt = read_euroc(out).groundtruth.trajectory
+        return (np.linalg.norm(np.diff(gt.p, axis=0), axis=1) / (np.diff(gt.t_ns) / 1e9)).min()
+
+    plain = min_speed()
+    assert plain > 5.0 and min_speed("--traffic") < 0.5 * plain  # the same car slows down

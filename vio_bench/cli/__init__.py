@@ -524,6 +524,8 @@ def data_make(
     duration: Annotated[float | None, typer.Option(help="Duration in seconds.",
                                                    show_default="the preset's test split's")]
     = None,
+    traffic: Annotated[bool, typer.Option(
+        help="kitti-like only: the same route in stop-and-go traffic.")] = False,
     overwrite: Annotated[bool, typer.Option(help="Write into an existing folder.")] = False,
 ) -> None:
     """Simulate a sequence and write it in the EuRoC ASL layout."""
@@ -533,8 +535,8 @@ def data_make(
 
         if duration is None:
             duration = get_preset(preset.value).splits["test"].duration_s
-        path = write_euroc(simulate(preset.value, seed=seed, duration_s=duration), out,
-                           overwrite=overwrite)
+        path = write_euroc(simulate(preset.value, seed=seed, duration_s=duration,
+                                    traffic=traffic), out, overwrite=overwrite)
     typer.echo(f"wrote {path}")
 
 
