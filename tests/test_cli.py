@@ -321,6 +321,7 @@ def test_train_resume_continues_the_run_in_a_folder(tmp_path):
 
 
 def test_data_make_writes_a_sequence_in_traffic(tmp_path):
+    from vio_bench.core.timeutil import ns_to_sec
     from vio_bench.datasets.euroc import read_euroc
 
     def min_speed(*flags):
@@ -329,7 +330,7 @@ def test_data_make_writes_a_sequence_in_traffic(tmp_path):
                         "--duration", "20", "--out", str(out))
         assert result.exit_code == 0, result.output
         gt = read_euroc(out).groundtruth.trajectory
-        return (np.linalg.norm(np.diff(gt.p, axis=0), axis=1) / (np.diff(gt.t_ns) / 1e9)).min()
+        return (np.linalg.norm(np.diff(gt.p, axis=0), axis=1) / ns_to_sec(np.diff(gt.t_ns))).min()
 
     plain = min_speed()
     assert plain > 5.0 and min_speed("--traffic") < 0.5 * plain  # the same car slows down

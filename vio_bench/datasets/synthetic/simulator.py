@@ -56,14 +56,18 @@ def preset_trajectory(preset: str, seed: int, horizon_s: float,
     p = get_preset(preset)
     rng = rng_for(preset, seed, "trajectory", float(horizon_s))
     if p.world == "room":
-        if traffic:
-            raise ConfigError(f"traffic is an option of a car's preset, not of {preset}")
+        _refuse_traffic(p, traffic)
         return mav_trajectory(preset_world(preset, seed), rng, horizon_s, p.dynamics, p.R_F_I)
     car = car_trajectory(p.grid, rng, horizon_s, p.dynamics, p.R_F_I)
     if not traffic:
         return car
     rate = traffic_rate(rng_for(preset, seed, "traffic", float(horizon_s)), car.t_end_s)
     return WarpedTrajectory(car, rate)
+
+
+def _refuse_traffic(p: Preset, traffic: bool) -> None:
+    if traffic and p.world != "street":
+        raise ConfigError(f"traffic is an option of a car's preset (kitti-like), not of {p.name}")
 
 
 def sequence_name(preset: Preset, seed: int) -> tuple[str, str]:
@@ -179,8 +183,8 @@ def simulate(
         raise ConfigError(f"image_noise_std must be >= 0, got {image_noise_std!r}")
     if not isinstance(truth, SensorTruth):
         raise ConfigError("truth must be a SensorTruth")
-    if traffic and p.world != "street":
-        raise ConfigError(f"traffic is an option of a car's preset (kitti-like), not of {p.name}")
+    _refuse_traffic(p, traffic)
+    traffic = bool(traffic)
     res = tuple(int(x) for x in (resolution or p.resolution))
     if len(res) != 2:
         raise ConfigError(f"resolution must be (width, height), got {resolution!r}")
@@ -201,11 +205,11 @@ def simulate(
     key = cache.cache_key(params)
     arrays = cache.load(key, params)
     if arrays is None:
-        arrays = _generate(p, seed, duration_ns, truth, imu_noise, bool(traffic))
+        arrays = _generate(p, seed, duration_ns, truth, imu_noise, traffic)
         cache.store(key, params, arrays)
     split, name = sequence_name(p, seed)
     seq_id = f"synthetic/{p.name}/{name}" + _suffix(
-        p, split, duration_s, truth, imu_noise, res, image_noise_std, distortion, bool(traffic)
+        p, split, duration_s, truth, imu_noise, res, image_noise_std, distortion, traffic
     )
     imu = ImuSeries(arrays["imu_t_ns"], arrays["gyro"], arrays["accel"])
     gt = GroundTruth(
@@ -227,7 +231,7 @@ def simulate(
         "resolution": list(res),
         "image_noise_std": float(image_noise_std),
         "distortion": bool(distortion),
-        "traffic": bool(traffic),
+        "traffic": traffic,
         "cache_key": key,
         "format_version": cache.FORMAT_VERSION,
         "world": {"kind": p.world, "seed": seed},

@@ -10,6 +10,7 @@ the yaw spline (a car looks where it goes).
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -106,10 +107,19 @@ def euler_rates(ang: np.ndarray, d1: np.ndarray, d2: np.ndarray) -> tuple[np.nda
 
 
 class _Poses:
-    """Poses from a trajectory's ``kinematics``."""
+    """Poses from a trajectory's ``kinematics``; times checked against its span."""
+
+    t_end_s: float
 
     def kinematics(self, t_s: np.ndarray) -> Kinematics:
         raise NotImplementedError
+
+    def _inside(self, t_s: np.ndarray) -> np.ndarray:
+        """``t_s`` as ``(N,)`` floats in ``[0, t_end_s]``; ValueError beyond rounding."""
+        t = np.asarray(t_s, dtype=float).reshape(-1)
+        if t.size and (t.min() < 0 or t.max() > self.t_end_s + 1e-9):
+            raise ValueError(f"times outside the trajectory's span [0, {self.t_end_s}] s")
+        return np.clip(t, 0.0, self.t_end_s)
 
     def poses(self, t_ns: np.ndarray) -> Trajectory:
         """``T_W_I`` at stamps ``t_ns`` (int64 ns, seconds measured from 0)."""
@@ -144,10 +154,7 @@ class SplineTrajectory(_Poses):
 
     def kinematics(self, t_s: np.ndarray) -> Kinematics:
         """Exact kinematics at ``t_s`` (``(N,)`` seconds inside ``[0, t_end_s]``)."""
-        t = np.asarray(t_s, dtype=float).reshape(-1)
-        if t.size and (t.min() < 0 or t.max() > self.t_end_s + 1e-9):
-            raise ValueError(f"times outside the trajectory's span [0, {self.t_end_s}] s")
-        t = np.clip(t, 0.0, self.t_end_s)
+        t = self._inside(t_s)
         p = self.position(t)
         v = self.position(t, 1)
         a = self.position(t, 2)
@@ -202,17 +209,17 @@ class WarpedTrajectory(_Poses):
     def t_end_s(self) -> float:
         return min(domain_end(self.rate), self.base.t_end_s)
 
+    @functools.cached_property
+    def _integral(self) -> BSpline:
+        return self.rate.antiderivative()
+
     def tau(self, t_s: np.ndarray) -> np.ndarray:
         """``τ(t)``: ``base``'s time at ``t_s``."""
-        integral = self.rate.antiderivative()
-        return integral(np.asarray(t_s, dtype=float)) - integral(0.0)
+        return self._integral(np.asarray(t_s, dtype=float)) - self._integral(0.0)
 
     def kinematics(self, t_s: np.ndarray) -> Kinematics:
         """Exact kinematics at ``t_s`` (``(N,)`` seconds inside ``[0, t_end_s]``)."""
-        t = np.asarray(t_s, dtype=float).reshape(-1)
-        if t.size and (t.min() < 0 or t.max() > self.t_end_s + 1e-9):
-            raise ValueError(f"times outside the trajectory's span [0, {self.t_end_s}] s")
-        t = np.clip(t, 0.0, self.t_end_s)
+        t = self._inside(t_s)
         r = self.rate(t)[:, None]
         rd = self.rate(t, 1)[:, None]
         k = self.base.kinematics(np.clip(self.tau(t), 0.0, self.base.t_end_s))
