@@ -299,6 +299,22 @@ def test_train_takes_the_synthetic_split_sizes_and_durations(tmp_path):
     assert bad.exit_code != 0 and "validation sequences: need at least 1" in bad.output
 
 
+def test_train_mixes_in_the_same_sequences_of_another_dataset(tmp_path):
+    res = invoke("train", "vinet", "--preset", "tiny", "--steps", "2", "--out", str(tmp_path),
+                 "--dataset", "synthetic:kitti-like", "--mix", "synthetic:kitti-like,traffic=1",
+                 "--train-sequences", "1", "--val-sequences", "1", "--train-duration", "1",
+                 "--val-duration", "1", "--option", "batch_size=1", "--option", "window=4",
+                 "--option", "threads=1")
+    assert res.exit_code == 0, res.output
+    card = json.loads((tmp_path / "vinet.json").read_text())
+    assert card["data"]["mix"] == ["synthetic:kitti-like,traffic=1"]
+    ids = list(card["validation"]["per_sequence"])
+    assert len(ids) == 2 and ids[1] == ids[0] + ",traffic=1"
+    again = invoke("train", "vinet", "--preset", "tiny", "--steps", "1", "--out",
+                   str(tmp_path / "b"), "--mix", "synthetic:euroc-like")
+    assert again.exit_code != 0 and "given more than once" in again.output
+
+
 def test_train_resume_continues_the_run_in_a_folder(tmp_path):
     flags = ["--preset", "tiny", "--train-sequences", "1", "--val-sequences", "1",
              "--train-duration", "2", "--val-duration", "2", "--option", "batch_size=1",

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -252,3 +254,26 @@ def test_redraw_each_window_keeps_frames_and_changes_the_imu(seq):
     with pytest.raises(ConfigError, match="frame-drop"):
         for _ in range(5):
             b2.next_batch()
+
+
+def test_a_mix_trains_on_the_same_names_of_each_dataset():
+    base = synthetic_spec("synthetic:kitti-like", 2, 1, 1.0, 1.0)
+    spec = replace(base, mix=("synthetic:kitti-like,traffic=1",))
+    seqs = load_split(spec, "train")
+    plain = load_split(base, "train")
+    assert [s.id for s in seqs[:2]] == [s.id for s in plain]
+    assert [s.id for s in seqs[2:]] == [s.id + ",traffic=1" for s in plain]
+    np.testing.assert_array_equal(seqs[0].groundtruth.trajectory.p,
+                                  plain[0].groundtruth.trajectory.p)
+    assert [s.meta.get("traffic", False) for s in seqs] == [False, False, True, True]
+    val = [s.id for s in load_split(spec, "val")]
+    assert len(val) == 2 and "val-0" in val[0] and val[1] == val[0] + ",traffic=1"
+    assert spec.to_dict()["mix"] == ["synthetic:kitti-like,traffic=1"]
+    assert "mix" not in base.to_dict()  # the records of runs without a mix stay as they were
+    here, there = FrameCache((24, 32)), FrameCache((24, 32))
+    preload_frames(here, spec, "train", seqs, workers=1)
+    preload_frames(there, spec, "train", seqs, workers=2, chunk=1)
+    for s in seqs:
+        np.testing.assert_array_equal(there.frames(s), here.frames(s))
+    with pytest.raises(ConfigError, match="more than once"):
+        replace(base, mix=("synthetic:kitti-like",))

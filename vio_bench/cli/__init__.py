@@ -413,6 +413,11 @@ def train(
     preset: Annotated[ModelPreset, typer.Option(help="Model preset.")] = ModelPreset.SMALL,
     dataset: Annotated[str, typer.Option(help="Dataset spec without a split.")]
     = "synthetic:euroc-like",
+    mix: Annotated[list[str] | None, typer.Option(
+        "--mix", help="Another dataset spec without a split (repeatable): its sequences of "
+        "the same names are trained and validated on too, e.g. "
+        "synthetic:kitti-like,traffic=1 beside --dataset synthetic:kitti-like (vinet/vnet).",
+        show_default="none")] = None,
     name: Annotated[str | None, typer.Option(
         help="File stem of the outputs.",
         show_default="vinet or vnet, plus -aug with --augment; flow-PRESET")] = None,
@@ -492,6 +497,7 @@ def train(
         stage = command_stage(
             kind.value, minutes, steps, _key_values(option or [], "--option"),
             _key_values(model or [], "--model"), preset=preset.value, dataset=dataset,
+            mix=mix or None,
             file_name=name, loss=loss.value, augment=augment, epochs=epochs, seed=seed,
             train_sequences=train_sequences, val_sequences=val_sequences,
             train_duration=train_duration, val_duration=val_duration,

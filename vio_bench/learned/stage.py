@@ -50,6 +50,8 @@ class Stage:
         seed: training seed.
         train_sequences, val_sequences: synthetic split sizes (``train-0 ...``, ``val-0 ...``).
         train_duration, val_duration: seconds of each synthetic training / validation sequence.
+        mix: more dataset specs without a split; the same sequence names of each are trained
+            and validated on too (``--mix``).
         init_encoder: encoder weights to start from (a flow checkpoint or a FlowNetS file),
             ``"previous"`` (the previous stage's) or ``None``.
         init_weights: a whole checkpoint to start from, ``"previous"`` or ``None``.
@@ -75,6 +77,7 @@ class Stage:
     val_sequences: int = 4
     train_duration: float = 30.0
     val_duration: float = 30.0
+    mix: tuple[str, ...] = ()
     init_encoder: str | None = None
     init_weights: str | None = None
     options: Mapping[str, Any] = field(default_factory=dict)
@@ -148,6 +151,13 @@ def make_stage(values: Mapping[str, Any], where: str, options_where: str | None 
             if not isinstance(value, Mapping):
                 raise ConfigError(f"{where}: '{key}' must be a table of KEY = VALUE")
             kw[key] = dict(value)
+        elif key == "mix":  # not the grammar's list: a dataset spec holds commas itself
+            specs = (value,) if isinstance(value, str) else value
+            if not isinstance(specs, list | tuple) or not all(
+                    isinstance(d, str) and d for d in specs):
+                raise ConfigError(f"{where}: 'mix' must be a list of dataset specs, "
+                                  f"got {value!r}")
+            kw[key] = tuple(specs)
         elif defaults[key] is None:
             kw[key] = _optional(value, key, where)
         else:
@@ -308,6 +318,6 @@ def train_stage(stage: Stage, out: Path | str, init_encoder: str | None = None,
                       stage.epochs, stage.minutes, stage.seed, name=stage.file_name,
                       n_train=stage.train_sequences, n_val=stage.val_sequences,
                       train_duration_s=stage.train_duration, val_duration_s=stage.val_duration,
-                      model_options=dict(stage.model) or None, extra_card=extra_card,
+                      mix=stage.mix, model_options=dict(stage.model) or None, extra_card=extra_card,
                       resume=resume, **{k: v for k, v in start.items() if v is not None},
                       **stage.options)

@@ -12,6 +12,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -41,6 +42,7 @@ def train_main(
     val_sequences: list[str] | None = None,
     train_duration_s: float | None = 30.0,
     val_duration_s: float | None = 30.0,
+    mix: list[str] | tuple[str, ...] = (),
     model_options: dict[str, Any] | None = None,
     extra_card: dict[str, Any] | None = None,
     resume: str = "no",
@@ -62,6 +64,8 @@ def train_main(
         n_train, n_val: synthetic split sizes (sequences ``train-0..``, ``val-0..``).
         train_sequences, val_sequences: explicit sequence names (override ``n_train``/``n_val``).
         train_duration_s, val_duration_s: synthetic sequence lengths (``None``: 60 s).
+        mix: more dataset specs without a split, whose sequences of the same names are
+            trained and validated on too (:attr:`~vio_bench.learned.train_data.DataSpec.mix`).
         model_options: overrides of the preset's :class:`~vio_bench.learned.config.ModelConfig`
             (text or typed, :func:`~vio_bench.learned.option_values.model_option_values`).
         options: further :class:`TrainOptions` fields (``batch_size``, ``window``, ``lr``...;
@@ -93,6 +97,8 @@ def train_main(
     else:
         spec = DataSpec(dataset, tuple(train_sequences or ()), tuple(val_sequences or ()),
                         None, None)
+    if mix:
+        spec = replace(spec, mix=tuple(mix))
     if name is None:
         name = kind + ("" if perturb.parse_augment(augment).is_empty else "-aug")
     import torch

@@ -3,7 +3,9 @@
 For the ``synthetic`` dataset the split is by sequence seed: training uses ``<preset>/train``
 and validation ``<preset>/val``, whose seeds never meet each other or ``test`` (see
 :mod:`vio_bench.datasets.synthetic.presets`). Another dataset needs its training and
-validation sequence names given explicitly.
+validation sequence names given explicitly. A spec may mix in more datasets
+(:attr:`DataSpec.mix`): the same sequence names of each join training and validation, e.g.
+the plain ``kitti-like`` streets and the same routes in stop-and-go traffic.
 
 Augmentation (``--augment rot=0:20deg,dt=0:50ms``) draws a perturbation with
 :func:`vio_bench.perturb.sample` and applies it with :func:`vio_bench.perturb.apply` - the
@@ -40,6 +42,8 @@ class DataSpec:
         val: validation sequence names.
         train_duration_s, val_duration_s: sequence lengths for the synthetic dataset
             (``None``: the split's own).
+        mix: more dataset specs without a split; the sequences of the same names of each
+            are trained and validated on too (after those of ``dataset``, in this order).
     """
 
     dataset: str = "synthetic:euroc-like"
@@ -47,10 +51,26 @@ class DataSpec:
     val: tuple[str, ...] = ()
     train_duration_s: float | None = 30.0
     val_duration_s: float | None = 30.0
+    mix: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        specs = (self.dataset, *self.mix)
+        repeated = sorted({d for d in specs if specs.count(d) > 1})
+        if repeated:
+            raise ConfigError(f"dataset mix: {', '.join(repeated)} given more than once")
+
+    def parts(self) -> list[DataSpec]:
+        """One spec per dataset of the mix (``[self]`` without one)."""
+        from dataclasses import replace
+
+        return [replace(self, dataset=d, mix=()) for d in (self.dataset, *self.mix)]
 
     def to_dict(self) -> dict:
-        return {"dataset": self.dataset, "train": list(self.train), "val": list(self.val),
-                "train_duration_s": self.train_duration_s, "val_duration_s": self.val_duration_s}
+        d = {"dataset": self.dataset, "train": list(self.train), "val": list(self.val),
+             "train_duration_s": self.train_duration_s, "val_duration_s": self.val_duration_s}
+        if self.mix:  # absent without a mix: the records of earlier runs stay as they were
+            d["mix"] = list(self.mix)
+        return d
 
 
 def synthetic_spec(dataset: str, n_train: int, n_val: int, train_duration_s: float | None,
@@ -84,7 +104,10 @@ def _synthetic(dataset: str, split: str, duration_s: float | None):
 
 
 def load_split(spec: DataSpec, which: str) -> list[Sequence]:
-    """The training (``which="train"``) or validation sequences of ``spec``."""
+    """The training (``which="train"``) or validation sequences of ``spec`` (of each dataset
+    of its mix in turn)."""
+    if spec.mix:
+        return [s for part in spec.parts() for s in load_split(part, which)]
     names = spec.train if which == "train" else spec.val
     duration = spec.train_duration_s if which == "train" else spec.val_duration_s
     name = spec.dataset.partition(":")[0]
@@ -184,9 +207,18 @@ def preload_frames(cache: FrameCache, spec: DataSpec, which: str, sequences: lis
     """
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
+    from dataclasses import replace
 
     if workers < 1:
         raise ConfigError(f"load_workers must be >= 1, got {workers}")
+    if spec.mix:
+        per_part = len(spec.train if which == "train" else spec.val)
+        if per_part * len(spec.parts()) == len(sequences):
+            for k, part in enumerate(spec.parts()):
+                preload_frames(cache, part, which, sequences[k * per_part:(k + 1) * per_part],
+                               workers, chunk)
+            return
+        spec = replace(spec, mix=())  # not the split's sequences: loaded here, one by one
     todo = [(k, s) for k, s in enumerate(sequences)]
     names = spec.train if which == "train" else spec.val
     if workers == 1 or len(todo) <= chunk or len(names) != len(sequences):
