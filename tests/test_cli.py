@@ -72,6 +72,8 @@ def test_cli_defaults_match_the_library():
         (["data", "info", "{tmp}/nowhere"], "error: "),
         (["data", "make", "synthetic", "--out", "{tmp}/x", "--traffic"],
          "error: traffic is an option of a car's preset (kitti-like), not of euroc-like"),
+        (["data", "make", "synthetic", "--out", "{tmp}/x", "--imu", "tactical"],
+         "error: imu grade 'tactical': expected one of preset, mems"),
         (["estimators", "--name", "no-such-estimator"],
          "error: unknown estimator 'no-such-estimator'; known: "),
     ],
@@ -350,3 +352,19 @@ def test_data_make_writes_a_sequence_in_traffic(tmp_path):
 
     plain = min_speed()
     assert plain > 5.0 and min_speed("--traffic") < 0.5 * plain  # the same car slows down
+
+
+def test_data_make_writes_a_sequence_with_drawn_photometry_and_imu(tmp_path):
+    from vio_bench.datasets.euroc import read_euroc
+
+    def made(*flags):
+        out = tmp_path / ("seq" + "".join(flags))
+        result = invoke("data", "make", "synthetic", *flags, "--duration", "1", "--out",
+                        str(out))
+        assert result.exit_code == 0, result.output
+        return read_euroc(out)
+
+    plain, drawn = made(), made("--appearance", "--imu", "mems")
+    assert not np.array_equal(drawn.camera.frame(0), plain.camera.frame(0))
+    assert drawn.calib.imu_noise != plain.calib.imu_noise  # the drawn densities, written
+    np.testing.assert_allclose(drawn.groundtruth.trajectory.p, plain.groundtruth.trajectory.p)

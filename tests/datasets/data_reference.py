@@ -65,6 +65,8 @@ CASES = {
         "kitti-like test-0": _sim("kitti-like", ("test", 0), 60.0),
         "kitti-like train-3 distortion": _sim("kitti-like", ("train", 3), distortion=True),
         "kitti-like test-1 traffic": _sim("kitti-like", ("test", 1), 40.0, traffic=True),
+        "euroc-like train-5 appearance, mems IMU": _sim("euroc-like", ("train", 5),
+                                                       appearance=True, imu="mems"),
     },
     "semireal": {
         "V1_01_easy scale 0.25": _spec("semireal:DATA/euroc/V1_01_easy?scale=0.25/V1_01_easy",

@@ -532,6 +532,12 @@ def data_make(
     = None,
     traffic: Annotated[bool, typer.Option(
         help="kitti-like only: the same route in stop-and-go traffic.")] = False,
+    appearance: Annotated[bool, typer.Option(
+        help="The camera's photometry drawn for the sequence (gamma, contrast, vignetting, "
+        "blur, noise...).")] = False,
+    imu: Annotated[str, typer.Option(
+        help="IMU grade: preset, or mems (noise and biases drawn for the sequence).")]
+    = "preset",
     overwrite: Annotated[bool, typer.Option(help="Write into an existing folder.")] = False,
 ) -> None:
     """Simulate a sequence and write it in the EuRoC ASL layout."""
@@ -542,7 +548,8 @@ def data_make(
         if duration is None:
             duration = get_preset(preset.value).splits["test"].duration_s
         path = write_euroc(simulate(preset.value, seed=seed, duration_s=duration,
-                                    traffic=traffic), out, overwrite=overwrite)
+                                    traffic=traffic, appearance=appearance, imu=imu), out,
+                           overwrite=overwrite)
     typer.echo(f"wrote {path}")
 
 

@@ -5,7 +5,9 @@ Spec (``--dataset synthetic[:ARG]``): ``ARG = [PRESET][/SPLIT][,KEY=VALUE...]``,
 Defaults: preset ``euroc-like``, split ``test``. Options: ``duration`` (seconds; default the
 split's, 60 s), ``resolution`` (``WxH``), ``image_noise`` (pixel noise std, grey levels),
 ``distortion`` (0/1), ``imu_noise`` (0/1), ``traffic`` (0/1; ``kitti-like`` only: the same
-route driven with stops and slow stretches, see :func:`~.motion.traffic_rate`).
+route driven with stops and slow stretches, see :func:`~.motion.traffic_rate`),
+``appearance`` (0/1: the camera's photometry drawn per sequence) and ``imu`` (``preset`` or
+``mems``: the IMU's noise and biases drawn per sequence), see :mod:`~.randomise`.
 
 Sequence names: ``<split>-<k>`` (``train-0`` ... ``train-47``, ``val-0`` ... ``val-3``,
 ``test-0``, ``test-1``; any ``k`` loads, only the first ``count`` are listed) or ``seed-<N>``
@@ -38,6 +40,8 @@ class SimOptions:
     image_noise_std: float = 0.0
     distortion: bool = False
     traffic: bool = False
+    appearance: bool = False
+    imu: str = "preset"
 
 
 def _bool(key: str, value: str) -> bool:
@@ -86,10 +90,19 @@ def parse_arg(arg: str | None) -> tuple[str, str, SimOptions]:
                 kw["imu_noise"] = _bool(key, value)
             elif key == "traffic":
                 kw["traffic"] = _bool(key, value)
+            elif key == "appearance":
+                kw["appearance"] = _bool(key, value)
+            elif key == "imu":
+                from vio_bench.datasets.synthetic.randomise import IMU_GRADES
+
+                if value.strip() not in IMU_GRADES:
+                    raise ConfigError(f"synthetic dataset option 'imu' in '{arg}': expected "
+                                      f"one of {', '.join(IMU_GRADES)}, got '{value}'")
+                kw["imu"] = value.strip()
             else:
                 raise ConfigError(
                     f"unknown synthetic dataset option '{key}' in '{arg}'; known: duration, "
-                    "resolution, image_noise, distortion, imu_noise, traffic"
+                    "resolution, image_noise, distortion, imu_noise, traffic, appearance, imu"
                 )
         except ValueError:
             raise ConfigError(
@@ -158,6 +171,7 @@ class SyntheticDataset:
         return simulate(
             preset, seed, duration, imu_noise=o.imu_noise, resolution=o.resolution,
             image_noise_std=o.image_noise_std, distortion=o.distortion, traffic=o.traffic,
+            appearance=o.appearance, imu=o.imu,
         )
 
     def check_name(self, name: str) -> None:

@@ -14,6 +14,7 @@ from vio_bench.core.trajectory import Trajectory
 from vio_bench.core.types import Calibration, CameraStream, PinholeCamera, Sequence
 from vio_bench.datasets.synthetic import frame_cache
 from vio_bench.datasets.synthetic.presets import get_preset
+from vio_bench.datasets.synthetic.randomise import Appearance
 from vio_bench.datasets.synthetic.render import Renderer
 from vio_bench.datasets.synthetic.room import build_room
 from vio_bench.datasets.synthetic.seeding import rng_for
@@ -45,6 +46,8 @@ class RenderedFrames:
         cache_path: where :meth:`prepare_cache` keeps every frame rendered once
             (:mod:`.frame_cache`); frames are read from there when the file exists. ``None``:
             always render.
+        appearance: the camera's photometry (:class:`~.randomise.Appearance`; frame ``k``
+            draws its flicker and noise from ``(*noise_words, "appearance", k)``), or ``None``.
     """
 
     def __init__(
@@ -55,6 +58,7 @@ class RenderedFrames:
         image_noise_std: float = 0.0,
         noise_words: tuple = (),
         cache_path: Path | None = None,
+        appearance: Appearance | None = None,
     ) -> None:
         self._world = world
         self.camera = camera
@@ -63,6 +67,7 @@ class RenderedFrames:
         self.image_noise_std = float(image_noise_std)
         self.noise_words = tuple(noise_words)
         self.cache_path = cache_path
+        self.appearance = appearance
         self._renderer: Renderer | None = None
         self._memo: OrderedDict[int, np.ndarray] = OrderedDict()
         self._cached: np.ndarray | None = None
@@ -102,6 +107,8 @@ class RenderedFrames:
 
     def _render(self, k: int) -> np.ndarray:
         img = self.renderer.render(self.T_W_C[k])
+        if self.appearance is not None:
+            img = self.appearance.apply(img, rng_for(*self.noise_words, "appearance", k))
         if self.image_noise_std > 0:
             rng = rng_for("image-noise", *self.noise_words, k)
             noisy = img + rng.normal(0.0, self.image_noise_std, img.shape)

@@ -16,6 +16,7 @@ import hashlib
 import json
 import logging
 import math
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -35,6 +36,7 @@ from vio_bench.datasets.synthetic.frames import RenderedFrames, frames_of, prese
 from vio_bench.datasets.synthetic.imu import SensorTruth, ideal_imu, imu_errors, measure
 from vio_bench.datasets.synthetic.motion import car_trajectory, mav_trajectory, traffic_rate
 from vio_bench.datasets.synthetic.presets import Preset, get_preset, split_of_seed
+from vio_bench.datasets.synthetic.randomise import IMU_GRADES, Appearance, MemsImu
 from vio_bench.datasets.synthetic.seeding import rng_for
 from vio_bench.datasets.synthetic.trajectory import SplineTrajectory, WarpedTrajectory
 
@@ -84,7 +86,7 @@ def _default_duration(preset: Preset, split: str) -> float:
 
 
 def _generate(p: Preset, seed: int, duration_ns: int, truth: SensorTruth,
-              imu_noise: bool, traffic: bool) -> dict[str, np.ndarray]:
+              imu_noise: bool, traffic: bool, mems: MemsImu | None) -> dict[str, np.ndarray]:
     horizon = horizon_for(duration_ns / 1e9)
     traj = preset_trajectory(p.name, seed, horizon, traffic)
     imu_period = int(round(1e9 / p.imu_rate_hz))
@@ -98,8 +100,12 @@ def _generate(p: Preset, seed: int, duration_ns: int, truth: SensorTruth,
     if imu_noise:
         rngs = {name: rng_for(p.name, seed, "imu", name)
                 for name in ("gyro_noise", "accel_noise", "gyro_bias", "accel_bias")}
-        errors = imu_errors(n, p.imu_rate_hz, p.imu_noise, p.gyro_bias0_std, p.accel_bias0_std,
-                            rngs)
+        if mems is None:
+            errors = imu_errors(n, p.imu_rate_hz, p.imu_noise, p.gyro_bias0_std,
+                                p.accel_bias0_std, rngs)
+        else:
+            errors = imu_errors(n, p.imu_rate_hz, mems.noise(p.imu_noise), mems.gyro_bias0_std,
+                                mems.accel_bias0_std, rngs)
     gyro, accel = measure(gyro_I, accel_I, truth, errors)
     zeros = np.zeros((n, 3))
     return {
@@ -118,7 +124,7 @@ def _generate(p: Preset, seed: int, duration_ns: int, truth: SensorTruth,
 
 def _suffix(preset: Preset, split: str, duration_s: float, truth: SensorTruth,
             imu_noise: bool, resolution: tuple[int, int], image_noise_std: float,
-            distortion: bool, traffic: bool) -> str:
+            distortion: bool, traffic: bool, appearance: bool, imu: str) -> str:
     parts = []
     if duration_s != _default_duration(preset, split):
         parts.append(f"duration={duration_s:g}")
@@ -130,6 +136,10 @@ def _suffix(preset: Preset, split: str, duration_s: float, truth: SensorTruth,
         parts.append("distortion=1")
     if traffic:
         parts.append("traffic=1")
+    if appearance:
+        parts.append("appearance=1")
+    if imu != "preset":
+        parts.append(f"imu={imu}")
     if not imu_noise:
         parts.append("imu_noise=0")
     if not truth.is_nominal:
@@ -149,6 +159,8 @@ def simulate(
     image_noise_std: float = 0.0,
     distortion: bool = False,
     traffic: bool = False,
+    appearance: bool = False,
+    imu: str = "preset",
 ) -> Sequence:
     """Simulate one sequence (cached on disk; frames are rendered when first asked for).
 
@@ -166,6 +178,12 @@ def simulate(
             over in the calibration).
         traffic: a car's preset only: the same route, driven with stops and slow stretches
             (:func:`~.motion.traffic_rate`).
+        appearance: the camera's photometry drawn for the sequence
+            (:class:`~.randomise.Appearance`: gamma, contrast, brightness, vignetting, blur,
+            noise, flicker).
+        imu: ``"preset"`` (the preset's IMU grade) or ``"mems"`` (noise densities, random
+            walks and initial biases drawn for the sequence, :class:`~.randomise.MemsImu`;
+            the calibration hands over the drawn densities, not the biases).
 
     Returns:
         the sequence, id ``"synthetic/<preset>/<name>[,<non-default options>]"``.
@@ -184,11 +202,18 @@ def simulate(
     if not isinstance(truth, SensorTruth):
         raise ConfigError("truth must be a SensorTruth")
     _refuse_traffic(p, traffic)
-    traffic = bool(traffic)
+    traffic, appearance = bool(traffic), bool(appearance)
+    grade = imu  # the name imu is the recorded series below
+    if grade not in IMU_GRADES:
+        raise ConfigError(f"imu grade '{grade}': expected one of {', '.join(IMU_GRADES)}")
+    mems = MemsImu.draw(rng_for(p.name, seed, "imu-grade")) if grade == "mems" else None
+    look = Appearance.draw(rng_for(p.name, seed, "appearance")) if appearance else None
     res = tuple(int(x) for x in (resolution or p.resolution))
     if len(res) != 2:
         raise ConfigError(f"resolution must be (width, height), got {resolution!r}")
     calib = p.calibration(res, distortion)  # validates the resolution
+    if mems is not None:
+        calib = replace(calib, imu_noise=mems.noise(p.imu_noise))
     duration_ns = int(round(duration_s * 1e9))
     params = {
         "preset": p.name,
@@ -202,14 +227,19 @@ def simulate(
     }
     if traffic:  # absent when off: the other sequences keep their cache keys
         params["traffic"] = True
+    if appearance:
+        params["appearance"] = True
+    if mems is not None:
+        params["imu"] = grade
     key = cache.cache_key(params)
     arrays = cache.load(key, params)
     if arrays is None:
-        arrays = _generate(p, seed, duration_ns, truth, imu_noise, traffic)
+        arrays = _generate(p, seed, duration_ns, truth, imu_noise, traffic, mems)
         cache.store(key, params, arrays)
     split, name = sequence_name(p, seed)
     seq_id = f"synthetic/{p.name}/{name}" + _suffix(
-        p, split, duration_s, truth, imu_noise, res, image_noise_std, distortion, traffic
+        p, split, duration_s, truth, imu_noise, res, image_noise_std, distortion, traffic,
+        appearance, grade
     )
     imu = ImuSeries(arrays["imu_t_ns"], arrays["gyro"], arrays["accel"])
     gt = GroundTruth(
@@ -217,7 +247,7 @@ def simulate(
         arrays["gt_v"], arrays["gt_bg"], arrays["gt_ba"],
     )
     frames = RenderedFrames((p.name, seed), calib.camera, arrays["cam_T_W_C"],
-                            image_noise_std, (p.name, seed), frame_cache.path_for(key))
+                            image_noise_std, (p.name, seed), frame_cache.path_for(key), look)
     camera = CameraStream(arrays["cam_t_ns"], frames, calib.camera.width, calib.camera.height)
     meta: dict[str, Any] = {
         "dataset": "synthetic",
@@ -236,6 +266,10 @@ def simulate(
         "format_version": cache.FORMAT_VERSION,
         "world": {"kind": p.world, "seed": seed},
     }
+    if look is not None:
+        meta["appearance"] = look.to_dict()
+    if mems is not None:
+        meta["imu_grade"] = {"grade": grade, **mems.to_dict()}
     if p.world == "street":  # a car: its driving frame's x axis is forward
         meta[VEHICLE_FORWARD_KEY] = (p.R_F_I.T @ np.array([1.0, 0.0, 0.0])).tolist()
     return Sequence(seq_id, imu, camera, calib, gt, meta)

@@ -1,0 +1,92 @@
+"""Per-sequence appearance and IMU draws: the same scene and path, other pixels and IMU errors."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from vio_bench.core.errors import ConfigError
+from vio_bench.datasets.synthetic import open_dataset, simulate
+from vio_bench.datasets.synthetic.presets import get_preset
+from vio_bench.datasets.synthetic.randomise import (
+    APPEARANCE_RANGES,
+    MEMS_RANGES,
+    Appearance,
+    MemsImu,
+)
+
+SEED = 3_000_000
+
+
+@pytest.fixture(autouse=True)
+def _own_cache(tmp_path, monkeypatch):
+    monkeypatch.setenv("VIO_BENCH_CACHE_DIR", str(tmp_path))
+
+
+def test_appearance_changes_the_pixels_not_the_scene_or_the_motion():
+    plain = simulate("euroc-like", SEED, 1.0)
+    drawn = simulate("euroc-like", SEED, 1.0, appearance=True)
+    assert drawn.id == plain.id + ",appearance=1"
+    np.testing.assert_array_equal(drawn.imu.gyro, plain.imu.gyro)
+    np.testing.assert_array_equal(drawn.groundtruth.trajectory.p, plain.groundtruth.trajectory.p)
+    assert drawn.calib.imu_noise == plain.calib.imu_noise
+    a, b = drawn.camera.frame(3), plain.camera.frame(3)
+    assert a.shape == b.shape and a.dtype == np.uint8
+    assert np.abs(a.astype(float) - b).mean() > 2.0
+    # still the same picture: the photometry is monotone, so the ranks mostly agree
+    assert np.corrcoef(a.ravel(), b.ravel())[0, 1] > 0.8
+    again = simulate("euroc-like", SEED, 1.0, appearance=True)
+    np.testing.assert_array_equal(again.camera.frame(3), a)  # the same on every load
+    look = drawn.meta["appearance"]
+    for name, (lo, hi, _) in APPEARANCE_RANGES.items():
+        assert lo <= look[name] <= hi
+    other = simulate("euroc-like", SEED + 1, 1.0, appearance=True).meta["appearance"]
+    assert other != look  # each sequence draws its own
+
+
+def test_the_photometry_follows_its_formula():
+    img = np.full((9, 11), 64, np.uint8)
+    rng = np.random.default_rng(0)
+    flat = Appearance(gamma=2.0, contrast=1.0, brightness=0.1, vignette=0.0, blur_px=0.0,
+                      noise_std=0.0, flicker=0.0)
+    want = 255 * ((64 / 255) ** 2 + 0.1)
+    np.testing.assert_array_equal(flat.apply(img, rng), np.full((9, 11), round(want), np.uint8))
+    dark = Appearance(gamma=1.0, contrast=1.0, brightness=0.0, vignette=0.5, blur_px=0.0,
+                      noise_std=0.0, flicker=0.0).apply(np.full((9, 11), 200, np.uint8), rng)
+    assert dark[4, 5] == 200 and dark[0, 0] == 100  # half the light lost in the corners
+    noisy = Appearance(gamma=1.0, contrast=1.0, brightness=0.0, vignette=0.0, blur_px=0.0,
+                       noise_std=5.0, flicker=0.0).apply(np.full((64, 64), 128, np.uint8), rng)
+    assert 4.0 < noisy.std() < 6.0
+
+
+def test_a_mems_imu_draws_its_noise_and_biases_and_hands_over_the_densities():
+    p = get_preset("euroc-like")
+    plain = simulate("euroc-like", SEED, 2.0)
+    mems = simulate("euroc-like", SEED, 2.0, imu="mems")
+    assert mems.id == plain.id + ",imu=mems"
+    np.testing.assert_array_equal(mems.groundtruth.trajectory.p, plain.groundtruth.trajectory.p)
+    np.testing.assert_array_equal(mems.camera.frame(2), plain.camera.frame(2))
+    grade = mems.meta["imu_grade"]
+    assert grade["grade"] == "mems"
+    for name, (lo, hi, _) in MEMS_RANGES.items():
+        assert lo <= grade[name] <= hi
+    unit = MemsImu(**{k: v for k, v in grade.items() if k != "grade"})
+    assert mems.calib.imu_noise == unit.noise(p.imu_noise) != plain.calib.imu_noise
+    # what the gyro records minus its recorded bias is the same motion
+    err_plain = plain.imu.gyro - plain.groundtruth.gyro_bias
+    err_mems = mems.imu.gyro - mems.groundtruth.gyro_bias
+    assert np.abs(err_mems - err_plain).mean() < 0.05
+    assert not np.allclose(mems.groundtruth.gyro_bias[0], plain.groundtruth.gyro_bias[0])
+
+
+def test_options_parse_and_refuse_bad_values():
+    ds = open_dataset("kitti-like/train,appearance=1,imu=mems")
+    assert ds.options.appearance and ds.options.imu == "mems"
+    plain = open_dataset("kitti-like/train").options
+    assert not plain.appearance and plain.imu == "preset"
+    with pytest.raises(ConfigError, match="expected one of preset, mems"):
+        open_dataset("euroc-like,imu=tactical")
+    with pytest.raises(ConfigError, match="expected 0 or 1"):
+        open_dataset("euroc-like,appearance=maybe")
+    with pytest.raises(ConfigError, match="imu grade 'x'"):
+        simulate("euroc-like", SEED, 1.0, imu="x")

@@ -1,0 +1,119 @@
+"""Per-sequence randomisation of what the sensors record: the camera's photometry and the IMU's
+noise and biases (the ``appearance=1`` and ``imu=mems`` options of the synthetic dataset).
+
+Each sequence draws its own values once, from its own seeded stream, so a sequence is the same
+on every machine and two sequences differ. The ranges are in :data:`APPEARANCE_RANGES` and
+:data:`MEMS_RANGES` (docs/data.md has the table). The world, its textures, the trajectory and
+the camera geometry are not drawn: the same sequence with and without these options shows the
+same scene along the same path.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from vio_bench.core.types import ImuNoise
+
+#: name -> (low, high, "uniform" | "log"): the appearance draw of a sequence.
+APPEARANCE_RANGES: dict[str, tuple[float, float, str]] = {
+    "gamma": (0.6, 1.7, "log"),  # x -> x ** gamma on [0, 1]
+    "contrast": (0.6, 1.3, "uniform"),  # about mid grey
+    "brightness": (-0.15, 0.15, "uniform"),  # offset, fraction of full scale
+    "vignette": (0.0, 0.5, "uniform"),  # fraction of light lost in the corners
+    "blur_px": (0.0, 1.5, "uniform"),  # Gaussian sigma, pixels
+    "noise_std": (0.0, 6.0, "uniform"),  # additive Gaussian noise, grey levels
+    "flicker": (0.0, 0.05, "uniform"),  # std of a per-frame exposure gain
+}
+
+#: name -> (low, high, "uniform" | "log"): the IMU draw of a sequence (``imu=mems``); the
+#: factors scale the preset's noise densities and random walks.
+MEMS_RANGES: dict[str, tuple[float, float, str]] = {
+    "gyro_noise_factor": (0.5, 4.0, "log"),
+    "accel_noise_factor": (0.5, 4.0, "log"),
+    "gyro_walk_factor": (0.5, 4.0, "log"),
+    "accel_walk_factor": (0.5, 4.0, "log"),
+    "gyro_bias0_std": (0.002, 0.04, "log"),  # rad/s per axis: biases reach ~0.08 rad/s
+    "accel_bias0_std": (0.02, 0.2, "log"),  # m/s^2 per axis
+}
+
+
+def _draw(ranges: dict[str, tuple[float, float, str]], rng: np.random.Generator) -> dict:
+    out = {}
+    for name, (lo, hi, kind) in ranges.items():
+        u = float(rng.uniform())
+        out[name] = lo * (hi / lo) ** u if kind == "log" else lo + (hi - lo) * u
+    return out
+
+
+@dataclass(frozen=True)
+class Appearance:
+    """One sequence's photometry (see :data:`APPEARANCE_RANGES` for each field)."""
+
+    gamma: float
+    contrast: float
+    brightness: float
+    vignette: float
+    blur_px: float
+    noise_std: float
+    flicker: float
+
+    @classmethod
+    def draw(cls, rng: np.random.Generator) -> Appearance:
+        """A draw over :data:`APPEARANCE_RANGES`."""
+        return cls(**_draw(APPEARANCE_RANGES, rng))
+
+    def to_dict(self) -> dict[str, float]:
+        return asdict(self)
+
+    def apply(self, img: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """``img`` (``(H, W) uint8``) as this camera records it; ``rng`` draws the frame's
+        flicker and noise."""
+        from scipy.ndimage import gaussian_filter
+
+        x = (np.asarray(img, dtype=np.float64) / 255.0) ** self.gamma
+        x = 0.5 + self.contrast * (x - 0.5) + self.brightness
+        x = x * (1.0 + self.flicker * float(rng.standard_normal()))
+        h, w = x.shape
+        yy, xx = np.mgrid[0:h, 0:w]
+        r2 = ((xx - (w - 1) / 2.0) ** 2 + (yy - (h - 1) / 2.0) ** 2) / (
+            ((w - 1) / 2.0) ** 2 + ((h - 1) / 2.0) ** 2)
+        x = x * (1.0 - self.vignette * r2)
+        if self.blur_px > 0:
+            x = gaussian_filter(x, self.blur_px, mode="nearest")
+        x = 255.0 * x + rng.normal(0.0, self.noise_std, x.shape)
+        return np.clip(np.rint(x), 0, 255).astype(np.uint8)
+
+
+@dataclass(frozen=True)
+class MemsImu:
+    """One sequence's IMU grade (see :data:`MEMS_RANGES` for each field)."""
+
+    gyro_noise_factor: float
+    accel_noise_factor: float
+    gyro_walk_factor: float
+    accel_walk_factor: float
+    gyro_bias0_std: float
+    accel_bias0_std: float
+
+    @classmethod
+    def draw(cls, rng: np.random.Generator) -> MemsImu:
+        """A draw over :data:`MEMS_RANGES`."""
+        return cls(**_draw(MEMS_RANGES, rng))
+
+    def to_dict(self) -> dict[str, float]:
+        return asdict(self)
+
+    def noise(self, base: ImuNoise) -> ImuNoise:
+        """``base`` with this unit's factors (what the calibration hands over)."""
+        return ImuNoise(
+            gyro_noise_density=base.gyro_noise_density * self.gyro_noise_factor,
+            gyro_random_walk=base.gyro_random_walk * self.gyro_walk_factor,
+            accel_noise_density=base.accel_noise_density * self.accel_noise_factor,
+            accel_random_walk=base.accel_random_walk * self.accel_walk_factor,
+        )
+
+
+IMU_GRADES = ("preset", "mems")
+
