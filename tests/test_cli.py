@@ -317,6 +317,20 @@ def test_train_mixes_in_the_same_sequences_of_another_dataset(tmp_path):
     assert again.exit_code != 0 and "given more than once" in again.output
 
 
+def test_train_fine_tunes_on_named_sequences_of_a_real_dataset(tmp_path, shared_data):
+    spec = f"semireal:{shared_data / 'euroc'}?scale=0.1"
+    tiny = ["--preset", "tiny", "--steps", "2", "--option", "batch_size=1", "--option",
+            "window=4", "--option", "threads=1"]
+    res = invoke("train", "vinet", *tiny, "--dataset", spec, "--train-names", "V1_01_easy",
+                 "--val-names", "V1_01_easy", "--out", str(tmp_path / "a"))
+    assert res.exit_code == 0, res.output
+    card = json.loads((tmp_path / "a" / "vinet.json").read_text())
+    assert card["data"]["train"] == ["V1_01_easy"] and card["data"]["dataset"] == spec
+    assert card["data"]["imu_rate_hz"] == 200.0  # the real IMU's rate
+    bare = invoke("train", "vinet", *tiny, "--dataset", spec, "--out", str(tmp_path / "b"))
+    assert bare.exit_code != 0 and "--train-names" in bare.output
+
+
 def test_train_resume_continues_the_run_in_a_folder(tmp_path):
     flags = ["--preset", "tiny", "--train-sequences", "1", "--val-sequences", "1",
              "--train-duration", "2", "--val-duration", "2", "--option", "batch_size=1",

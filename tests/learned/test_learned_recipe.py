@@ -203,6 +203,7 @@ def test_a_folder_made_by_other_settings_is_refused(tmp_path, tiny_recipe):
     (("kind = \"vinet\"\npreset", "kind = \"flow\"\npreset"), "flow stage does not take"),
     (("carry = \"best\"", "carry = \"best\"\nmix = [\"\"]"), "'mix' must be a list"),
     (("carry = \"best\"", "carry = \"best\"\nmix = [1]"), "'mix' must be a list"),
+    (("carry = \"best\"", "carry = \"best\"\ntrain_names = [1]"), "must be a list of sequence"),
     (("preset = \"tiny\"", "preset = \"huge\""), "unknown model preset"),
     (("carry = \"best\"", "carry = \"step8\""), "lies past the stage's 4 steps"),
     (("carry = \"best\"", "carry = \"best\"\nfile_name = \"../elsewhere\""),

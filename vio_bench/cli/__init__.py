@@ -441,6 +441,12 @@ def train(
                                                "sequences (val-0 ...; vinet/vnet).")] = 4,
     train_duration: Annotated[float, typer.Option(help="Seconds of each synthetic training "
                                                   "sequence (vinet/vnet).")] = 30.0,
+    train_names: Annotated[str | None, typer.Option(
+        help="Training sequences by name, comma-separated (needed for a dataset other than "
+        "synthetic, e.g. euroc:PATH; vinet/vnet).", show_default="train-0 ...")] = None,
+    val_names: Annotated[str | None, typer.Option(
+        help="Validation sequences by name, comma-separated (as --train-names).",
+        show_default="val-0 ...")] = None,
     val_duration: Annotated[float, typer.Option(help="Seconds of each synthetic validation "
                                                 "sequence (vinet/vnet; longer ones pick the "
                                                 "kept checkpoint more reliably).")] = 30.0,
@@ -501,6 +507,7 @@ def train(
             file_name=name, loss=loss.value, augment=augment, epochs=epochs, seed=seed,
             train_sequences=train_sequences, val_sequences=val_sequences,
             train_duration=train_duration, val_duration=val_duration,
+            train_names=train_names, val_names=val_names,
             init_encoder=None if init_encoder is None else str(init_encoder),
             init_weights=None if init_weights is None else str(init_weights))
         result = train_stage(stage, out, resume="no" if resume is None else "yes")

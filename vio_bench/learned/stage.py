@@ -49,6 +49,8 @@ class Stage:
             reproduces on any machine, ``minutes`` does not.
         seed: training seed.
         train_sequences, val_sequences: synthetic split sizes (``train-0 ...``, ``val-0 ...``).
+        train_names, val_names: the sequences by name instead (another dataset needs them:
+            ``--train-names``, ``--val-names``).
         train_duration, val_duration: seconds of each synthetic training / validation sequence.
         mix: more dataset specs without a split; the same sequence names of each are trained
             and validated on too (``--mix``).
@@ -75,6 +77,8 @@ class Stage:
     seed: int = 0
     train_sequences: int = 48
     val_sequences: int = 4
+    train_names: tuple[str, ...] = ()
+    val_names: tuple[str, ...] = ()
     train_duration: float = 30.0
     val_duration: float = 30.0
     mix: tuple[str, ...] = ()
@@ -151,13 +155,8 @@ def make_stage(values: Mapping[str, Any], where: str, options_where: str | None 
             if not isinstance(value, Mapping):
                 raise ConfigError(f"{where}: '{key}' must be a table of KEY = VALUE")
             kw[key] = dict(value)
-        elif key == "mix":  # not the grammar's list: a dataset spec holds commas itself
-            specs = (value,) if isinstance(value, str) else value
-            if not isinstance(specs, list | tuple) or not all(
-                    isinstance(d, str) and d for d in specs):
-                raise ConfigError(f"{where}: 'mix' must be a list of dataset specs, "
-                                  f"got {value!r}")
-            kw[key] = tuple(specs)
+        elif key in ("mix", "train_names", "val_names"):
+            kw[key] = _texts(key, value, where)
         elif defaults[key] is None:
             kw[key] = _optional(value, key, where)
         else:
@@ -186,6 +185,17 @@ def make_stage(values: Mapping[str, Any], where: str, options_where: str | None 
     stage = Stage(**kw)
     check_stage(stage, where)
     return stage
+
+
+def _texts(key: str, value: Any, where: str) -> tuple[str, ...]:
+    """A list of non-empty texts; one text is one dataset spec (``mix``: a spec holds commas
+    itself) or comma-separated sequence names."""
+    if isinstance(value, str):
+        value = [value] if key == "mix" else [v.strip() for v in value.split(",") if v.strip()]
+    what = "dataset specs" if key == "mix" else "sequence names"
+    if not isinstance(value, list | tuple) or not all(isinstance(v, str) and v for v in value):
+        raise ConfigError(f"{where}: '{key}' must be a list of {what}, got {value!r}")
+    return tuple(value)
 
 
 def _optional(value: Any, key: str, where: str) -> Any:
@@ -317,6 +327,8 @@ def train_stage(stage: Stage, out: Path | str, init_encoder: str | None = None,
     return train_main(stage.kind, stage.preset, stage.dataset, out, stage.loss, stage.augment,
                       stage.epochs, stage.minutes, stage.seed, name=stage.file_name,
                       n_train=stage.train_sequences, n_val=stage.val_sequences,
+                      train_sequences=list(stage.train_names) or None,
+                      val_sequences=list(stage.val_names) or None,
                       train_duration_s=stage.train_duration, val_duration_s=stage.val_duration,
                       mix=stage.mix, model_options=dict(stage.model) or None, extra_card=extra_card,
                       resume=resume, **{k: v for k, v in start.items() if v is not None},

@@ -120,7 +120,8 @@ def load_split(spec: DataSpec, which: str) -> list[Sequence]:
         if not names:
             raise ConfigError(
                 f"dataset '{spec.dataset}': give the {which} sequence names explicitly "
-                "(only the synthetic dataset has seed splits)"
+                f"(--{which}-names, or {which}_names in a recipe stage; only the synthetic "
+                "dataset has seed splits)"
             )
     return [ds.load(n) for n in names]
 
