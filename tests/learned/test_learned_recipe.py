@@ -58,6 +58,7 @@ def test_the_last_stage_of_each_recipe_matches_its_shipped_card(name):
     assert (data["train_duration_s"], data["val_duration_s"]) == (last.train_duration,
                                                                  last.val_duration)
     assert training["augment"] == last.augment
+    assert data["dataset"] == last.dataset and data.get("mix", []) == list(last.mix)
     for key, value in last.options.items():
         assert training.get(key, value) == value, key
     for key in ("optimizer", "ratio_start", "beta", "ema_decay", "imu_bias", "threads",
