@@ -27,6 +27,9 @@ APPEARANCE_RANGES: dict[str, tuple[float, float, str]] = {
     "flicker": (0.0, 0.05, "uniform"),  # std of a per-frame exposure gain
 }
 
+#: The ``imu`` option's values: the preset's IMU, or one drawn per sequence (:class:`MemsImu`).
+IMU_GRADES = ("preset", "mems")
+
 #: name -> (low, high, "uniform" | "log"): the IMU draw of a sequence (``imu=mems``); the
 #: factors scale the preset's noise densities and random walks.
 MEMS_RANGES: dict[str, tuple[float, float, str]] = {
@@ -113,7 +116,3 @@ class MemsImu:
             accel_noise_density=base.accel_noise_density * self.accel_noise_factor,
             accel_random_walk=base.accel_random_walk * self.accel_walk_factor,
         )
-
-
-IMU_GRADES = ("preset", "mems")
-
