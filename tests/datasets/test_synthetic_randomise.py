@@ -47,13 +47,15 @@ def test_appearance_changes_the_pixels_not_the_scene_or_the_motion():
 def test_the_photometry_follows_its_formula():
     img = np.full((9, 11), 64, np.uint8)
     rng = np.random.default_rng(0)
-    flat = Appearance(gamma=2.0, contrast=1.0, brightness=0.1, vignette=0.0, blur_px=0.0,
+    flat = Appearance(gamma=2.0, contrast=0.5, brightness=0.1, vignette=0.0, blur_px=0.0,
                       noise_std=0.0, flicker=0.0)
-    want = 255 * ((64 / 255) ** 2 + 0.1)
+    want = 255 * (0.5 + 0.5 * ((64 / 255) ** 2 - 0.5) + 0.1)
     np.testing.assert_array_equal(flat.apply(img, rng), np.full((9, 11), round(want), np.uint8))
-    dark = Appearance(gamma=1.0, contrast=1.0, brightness=0.0, vignette=0.5, blur_px=0.0,
+    dark = Appearance(gamma=2.0, contrast=1.0, brightness=0.0, vignette=0.5, blur_px=0.0,
                       noise_std=0.0, flicker=0.0).apply(np.full((9, 11), 200, np.uint8), rng)
-    assert dark[4, 5] == 200 and dark[0, 0] == 100  # half the light lost in the corners
+    # half the light lost in the corners, before the response curve
+    assert dark[4, 5] == round(255 * (200 / 255) ** 2)
+    assert dark[0, 0] == round(255 * (100 / 255) ** 2)
     noisy = Appearance(gamma=1.0, contrast=1.0, brightness=0.0, vignette=0.0, blur_px=0.0,
                        noise_std=5.0, flicker=0.0).apply(np.full((64, 64), 128, np.uint8), rng)
     assert 4.0 < noisy.std() < 6.0

@@ -277,3 +277,6 @@ def test_a_mix_trains_on_the_same_names_of_each_dataset():
         np.testing.assert_array_equal(there.frames(s), here.frames(s))
     with pytest.raises(ConfigError, match="more than once"):
         replace(base, mix=("synthetic:kitti-like",))
+    same = replace(base, mix=("synthetic:kitti-like,traffic=0",))  # another spec, same data
+    with pytest.raises(ConfigError, match="give the same sequence"):
+        load_split(same, "val")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -19,6 +20,7 @@ from vio_bench.learned.recipe import (
     run_recipe,
     shipped_recipes,
 )
+from vio_bench.learned.stage import LATER_FIELDS
 
 CURVES = Path(__file__).resolve().parents[2] / "benchmarks" / "training-curves" / "shipped"
 SHIPPED = {"vinet": "vinet", "vinet-aug": "vinet-aug", "vnet": "vnet",  # recipe -> checkpoint
@@ -205,6 +207,14 @@ def test_a_folder_made_by_other_settings_is_refused(tmp_path, tiny_recipe):
     (("carry = \"best\"", "carry = \"best\"\nmix = [\"\"]"), "'mix' must be a list"),
     (("carry = \"best\"", "carry = \"best\"\nmix = [1]"), "'mix' must be a list"),
     (("carry = \"best\"", "carry = \"best\"\ntrain_names = [1]"), "must be a list of sequence"),
+    (("carry = \"best\"", "carry = \"best\"\nmix = [\"euroc:/data\"]"),
+     "give the training and validation sequence names"),
+    (("carry = \"best\"", "carry = \"best\"\nmix = [\"euroc:/data\"]\ntrain_names = \"a\""
+      "\nval_names = \"b\""), "mix synthetic datasets with synthetic ones"),
+    (("carry = \"best\"", "carry = \"best\"\nmix = [\"synthetic:kitti-like/train\"]"),
+     "give no split"),
+    (("carry = \"best\"", "carry = \"best\"\nmix = [\"synthetic:euroc-like\"]"),
+     "given more than once"),
     (("preset = \"tiny\"", "preset = \"huge\""), "unknown model preset"),
     (("carry = \"best\"", "carry = \"step8\""), "lies past the stage's 4 steps"),
     (("carry = \"best\"", "carry = \"best\"\nfile_name = \"../elsewhere\""),
@@ -216,6 +226,15 @@ def test_recipe_errors_name_the_stage_and_the_problem(tmp_path, tiny_recipe, edi
     path = _write(tmp_path / "bad.toml", tiny_recipe.replace(old, new, 1))
     with pytest.raises(ConfigError, match=message):
         read_recipe(path)
+
+
+def test_a_stage_record_leaves_out_the_later_fields_while_empty(tmp_path, tiny_recipe):
+    stage = read_recipe(_write(tmp_path / "r.toml", tiny_recipe)).stages[0]
+    record = stage.to_dict()
+    assert not set(LATER_FIELDS) & set(record)  # a record from before them still matches
+    mixed = replace(stage, mix=("synthetic:kitti-like,traffic=1",), train_names=("a",))
+    assert mixed.to_dict()["mix"] == ["synthetic:kitti-like,traffic=1"]
+    assert mixed.to_dict()["train_names"] == ["a"] and "val_names" not in mixed.to_dict()
 
 
 def test_recipe_file_errors(tmp_path, tiny_recipe):

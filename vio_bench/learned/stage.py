@@ -31,6 +31,10 @@ _FLOW_KEYS = ("name", "kind", "preset", "dataset", "file_name", "epochs", "minut
               "options", "carry")
 
 
+#: :class:`Stage` fields that a stage record leaves out while they are empty.
+LATER_FIELDS = ("mix", "train_names", "val_names")
+
+
 @dataclass(frozen=True)
 class Stage:
     """One training run.
@@ -89,9 +93,16 @@ class Stage:
     carry: str = "best"
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-serialisable form (a recipe run's stage record)."""
+        """JSON-serialisable form (a recipe run's stage record). The fields added later
+        (:data:`LATER_FIELDS`) are left out while empty, so that the records of stages run
+        before them still match."""
         d = asdict(self)
         d["options"], d["model"] = dict(self.options), dict(self.model)
+        for key in LATER_FIELDS:
+            if d[key]:
+                d[key] = list(d[key])
+            else:
+                del d[key]
         return d
 
     @property
@@ -193,9 +204,10 @@ def _texts(key: str, value: Any, where: str) -> tuple[str, ...]:
     if isinstance(value, str):
         value = [value] if key == "mix" else [v.strip() for v in value.split(",") if v.strip()]
     what = "dataset specs" if key == "mix" else "sequence names"
-    if not isinstance(value, list | tuple) or not all(isinstance(v, str) and v for v in value):
+    if not isinstance(value, list | tuple) or not all(
+            isinstance(v, str) and v.strip() for v in value):
         raise ConfigError(f"{where}: '{key}' must be a list of {what}, got {value!r}")
-    return tuple(value)
+    return tuple(v.strip() for v in value)
 
 
 def _optional(value: Any, key: str, where: str) -> Any:
@@ -219,6 +231,7 @@ def check_stage(stage: Stage, where: str) -> None:
         ConfigError: naming ``where`` and the problem.
     """
     from vio_bench.learned.config import preset_config
+    from vio_bench.learned.train_data import check_data
     from vio_bench.perturb import parse_augment
 
     if "/" in stage.name or "\\" in stage.name or stage.name in (".", ".."):
@@ -243,6 +256,7 @@ def check_stage(stage: Stage, where: str) -> None:
             return
         preset_config(stage.preset, stage.kind, **stage.model)
         opts = training_options(stage)
+        check_data(stage.dataset, stage.mix, bool(stage.train_names and stage.val_names))
     except ConfigError as exc:
         raise ConfigError(f"{where}: {exc}") from None
     if match and not opts.keep_checkpoints:

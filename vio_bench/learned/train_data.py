@@ -57,7 +57,8 @@ class DataSpec:
         specs = (self.dataset, *self.mix)
         repeated = sorted({d for d in specs if specs.count(d) > 1})
         if repeated:
-            raise ConfigError(f"dataset mix: {', '.join(repeated)} given more than once")
+            raise ConfigError(f"dataset mix: {', '.join(repeated)} given more than once "
+                              "(--dataset, default synthetic:euroc-like, is one of the mix)")
 
     def parts(self) -> list[DataSpec]:
         """One spec per dataset of the mix (``[self]`` without one)."""
@@ -86,6 +87,31 @@ def synthetic_spec(dataset: str, n_train: int, n_val: int, train_duration_s: flo
                     tuple(f"val-{k}" for k in range(n_val)), train_duration_s, val_duration_s)
 
 
+def check_data(dataset: str, mix: tuple[str, ...] = (), named: bool = False) -> None:
+    """Check a training run's datasets before any data is loaded: each synthetic spec parses
+    (options, no split), another dataset has its sequences ``named``, and a mix is of one
+    kind (the synthetic seed splits, or named sequences of other datasets).
+
+    Raises:
+        ConfigError: naming the spec and the problem.
+    """
+    DataSpec(dataset, mix=tuple(mix))  # a spec given twice
+    kinds = set()
+    for spec in (dataset, *mix):
+        synthetic = spec.partition(":")[0] == "synthetic"
+        kinds.add(synthetic)
+        if synthetic:
+            _synthetic(spec, "train", None)
+        elif not named:
+            raise ConfigError(f"dataset '{spec}': give the training and validation sequence "
+                              "names (--train-names, --val-names, or train_names, val_names "
+                              "in a recipe stage; only the synthetic dataset has seed splits)")
+    if len(kinds) > 1:
+        raise ConfigError(f"dataset mix {', '.join((dataset, *mix))}: mix synthetic datasets "
+                          "with synthetic ones (the same seeds), other datasets with others "
+                          "(the same sequence names)")
+
+
 def _synthetic(dataset: str, split: str, duration_s: float | None):
     from dataclasses import replace
 
@@ -107,7 +133,13 @@ def load_split(spec: DataSpec, which: str) -> list[Sequence]:
     """The training (``which="train"``) or validation sequences of ``spec`` (of each dataset
     of its mix in turn)."""
     if spec.mix:
-        return [s for part in spec.parts() for s in load_split(part, which)]
+        out = [s for part in spec.parts() for s in load_split(part, which)]
+        ids = [s.id for s in out]
+        repeated = sorted({i for i in ids if ids.count(i) > 1})
+        if repeated:
+            raise ConfigError(f"dataset mix {', '.join((spec.dataset, *spec.mix))}: two of "
+                              f"its datasets give the same sequence(s) {', '.join(repeated)}")
+        return out
     names = spec.train if which == "train" else spec.val
     duration = spec.train_duration_s if which == "train" else spec.val_duration_s
     name = spec.dataset.partition(":")[0]

@@ -35,9 +35,15 @@ _GENERATOR_MODULES = ("imu", "motion", "presets", "room", "seeding", "simulator"
 @functools.lru_cache(maxsize=1)
 def code_fingerprint() -> str:
     """Hash of the generator modules' source (changes whenever the generated data may)."""
+    return source_fingerprint(*_GENERATOR_MODULES)
+
+
+@functools.lru_cache(maxsize=8)
+def source_fingerprint(*names: str) -> str:
+    """Hash of the source of the named modules of this package."""
     h = hashlib.sha256()
     here = Path(__file__).resolve().parent
-    for name in _GENERATOR_MODULES:
+    for name in names:
         h.update(name.encode())
         h.update((here / f"{name}.py").read_bytes())
     return h.hexdigest()[:16]

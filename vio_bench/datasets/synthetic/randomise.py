@@ -10,6 +10,7 @@ same scene along the same path.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -50,6 +51,17 @@ def _draw(ranges: dict[str, tuple[float, float, str]], rng: np.random.Generator)
     return out
 
 
+@functools.lru_cache(maxsize=4)
+def _radius2(shape: tuple[int, int]) -> np.ndarray:
+    """Squared distance from the image centre, 1 in the corners."""
+    h, w = shape
+    yy, xx = np.mgrid[0:h, 0:w]
+    cy, cx = (h - 1) / 2.0, (w - 1) / 2.0
+    r2 = ((xx - cx) ** 2 + (yy - cy) ** 2) / (cx**2 + cy**2)
+    r2.setflags(write=False)
+    return r2
+
+
 @dataclass(frozen=True)
 class Appearance:
     """One sequence's photometry (see :data:`APPEARANCE_RANGES` for each field)."""
@@ -75,14 +87,11 @@ class Appearance:
         flicker and noise."""
         from scipy.ndimage import gaussian_filter
 
-        x = (np.asarray(img, dtype=np.float64) / 255.0) ** self.gamma
+        x = np.asarray(img, dtype=np.float64) / 255.0
+        x = x * (1.0 - self.vignette * _radius2(x.shape))  # light lost in the lens
+        x = x * (1.0 + self.flicker * float(rng.standard_normal()))  # exposure
+        x = np.clip(x, 0.0, 1.0) ** self.gamma  # the sensor's response
         x = 0.5 + self.contrast * (x - 0.5) + self.brightness
-        x = x * (1.0 + self.flicker * float(rng.standard_normal()))
-        h, w = x.shape
-        yy, xx = np.mgrid[0:h, 0:w]
-        r2 = ((xx - (w - 1) / 2.0) ** 2 + (yy - (h - 1) / 2.0) ** 2) / (
-            ((w - 1) / 2.0) ** 2 + ((h - 1) / 2.0) ** 2)
-        x = x * (1.0 - self.vignette * r2)
         if self.blur_px > 0:
             x = gaussian_filter(x, self.blur_px, mode="nearest")
         x = 255.0 * x + rng.normal(0.0, self.noise_std, x.shape)

@@ -231,6 +231,8 @@ def simulate(
         params["appearance"] = True
     if mems is not None:
         params["imu"] = grade
+    if appearance or mems is not None:  # their draws and photometry: in neither fingerprint
+        params["randomise_code"] = cache.source_fingerprint("randomise")
     key = cache.cache_key(params)
     arrays = cache.load(key, params)
     if arrays is None:
