@@ -95,10 +95,14 @@ KEPT = [("vinet", "stage1", "vinet-stage1", 1700), ("vinet", "stage2", "vinet-st
         ("vinet-aug", "stage3-aug", "vinet-aug", 2700), ("vnet", "vnet", "vnet", 500),
         ("vinet-kitti", "kitti", "vinet-kitti-stage1", 800),
         ("vinet-kitti", "kitti2", "vinet-kitti-stage2", 1200),
-        ("vinet-kitti", "kitti3", "vinet-kitti", 1000),
+        ("vinet-kitti", "kitti3", "vinet-kitti-stage3", 1000),
+        ("vinet-kitti", "mixed", "vinet-kitti-stage4", 2400),
+        ("vinet-kitti", "mixed2", "vinet-kitti", 432),
         ("vnet-kitti", "kitti", "vnet-kitti-stage1", 800),
         ("vnet-kitti", "kitti2", "vnet-kitti-stage2", 1200),
-        ("vnet-kitti", "kitti3", "vnet-kitti", 100)]
+        ("vnet-kitti", "kitti3", "vnet-kitti-stage3", 100),
+        ("vnet-kitti", "mixed", "vnet-kitti-stage4", 2400),
+        ("vnet-kitti", "mixed2", "vnet-kitti", 864)]
 
 
 @pytest.mark.parametrize(("name", "stage", "curve", "kept"), KEPT)
