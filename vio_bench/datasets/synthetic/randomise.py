@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import functools
 from dataclasses import asdict, dataclass
+from typing import ClassVar, Self
 
 import numpy as np
 
@@ -62,9 +63,25 @@ def _radius2(shape: tuple[int, int]) -> np.ndarray:
     return r2
 
 
+class _Drawn:
+    """A per-sequence draw: one field per entry of the class's ``RANGES``."""
+
+    RANGES: ClassVar[dict[str, tuple[float, float, str]]]
+
+    @classmethod
+    def draw(cls, rng: np.random.Generator) -> Self:
+        """A draw over ``RANGES``."""
+        return cls(**_draw(cls.RANGES, rng))
+
+    def to_dict(self) -> dict[str, float]:
+        return asdict(self)  # type: ignore[call-overload]
+
+
 @dataclass(frozen=True)
-class Appearance:
+class Appearance(_Drawn):
     """One sequence's photometry (see :data:`APPEARANCE_RANGES` for each field)."""
+
+    RANGES: ClassVar = APPEARANCE_RANGES
 
     gamma: float
     contrast: float
@@ -73,14 +90,6 @@ class Appearance:
     blur_px: float
     noise_std: float
     flicker: float
-
-    @classmethod
-    def draw(cls, rng: np.random.Generator) -> Appearance:
-        """A draw over :data:`APPEARANCE_RANGES`."""
-        return cls(**_draw(APPEARANCE_RANGES, rng))
-
-    def to_dict(self) -> dict[str, float]:
-        return asdict(self)
 
     def apply(self, img: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """``img`` (``(H, W) uint8``) as this camera records it; ``rng`` draws the frame's
@@ -99,8 +108,10 @@ class Appearance:
 
 
 @dataclass(frozen=True)
-class MemsImu:
+class MemsImu(_Drawn):
     """One sequence's IMU grade (see :data:`MEMS_RANGES` for each field)."""
+
+    RANGES: ClassVar = MEMS_RANGES
 
     gyro_noise_factor: float
     accel_noise_factor: float
@@ -108,14 +119,6 @@ class MemsImu:
     accel_walk_factor: float
     gyro_bias0_std: float
     accel_bias0_std: float
-
-    @classmethod
-    def draw(cls, rng: np.random.Generator) -> MemsImu:
-        """A draw over :data:`MEMS_RANGES`."""
-        return cls(**_draw(MEMS_RANGES, rng))
-
-    def to_dict(self) -> dict[str, float]:
-        return asdict(self)
 
     def noise(self, base: ImuNoise) -> ImuNoise:
         """``base`` with this unit's factors (what the calibration hands over)."""
