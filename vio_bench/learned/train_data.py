@@ -19,7 +19,7 @@ set holds each validation sequence twice: as it is and with one fixed draw of th
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -54,16 +54,13 @@ class DataSpec:
     mix: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
-        specs = (self.dataset, *self.mix)
-        repeated = sorted({d for d in specs if specs.count(d) > 1})
+        repeated = _repeated((self.dataset, *self.mix))
         if repeated:
             raise ConfigError(f"dataset mix: {', '.join(repeated)} given more than once "
                               "(--dataset, default synthetic:euroc-like, is one of the mix)")
 
     def parts(self) -> list[DataSpec]:
         """One spec per dataset of the mix (``[self]`` without one)."""
-        from dataclasses import replace
-
         return [replace(self, dataset=d, mix=()) for d in (self.dataset, *self.mix)]
 
     def to_dict(self) -> dict:
@@ -72,6 +69,11 @@ class DataSpec:
         if self.mix:  # absent without a mix: the records of earlier runs stay as they were
             d["mix"] = list(self.mix)
         return d
+
+
+def _repeated(items: list[str] | tuple[str, ...]) -> list[str]:
+    """The items that occur more than once, sorted."""
+    return sorted({x for x in items if items.count(x) > 1})
 
 
 def synthetic_spec(dataset: str, n_train: int, n_val: int, train_duration_s: float | None,
@@ -113,8 +115,6 @@ def check_data(dataset: str, mix: tuple[str, ...] = (), named: bool = False) -> 
 
 
 def _synthetic(dataset: str, split: str, duration_s: float | None):
-    from dataclasses import replace
-
     from vio_bench.datasets.synthetic.dataset import SyntheticDataset, parse_arg
 
     _, _, arg = dataset.partition(":")
@@ -134,8 +134,7 @@ def load_split(spec: DataSpec, which: str) -> list[Sequence]:
     of its mix in turn)."""
     if spec.mix:
         out = [s for part in spec.parts() for s in load_split(part, which)]
-        ids = [s.id for s in out]
-        repeated = sorted({i for i in ids if ids.count(i) > 1})
+        repeated = _repeated([s.id for s in out])
         if repeated:
             raise ConfigError(f"dataset mix {', '.join((spec.dataset, *spec.mix))}: two of "
                               f"its datasets give the same sequence(s) {', '.join(repeated)}")
@@ -208,7 +207,6 @@ def _throwaway_loader(seq: Sequence) -> Sequence:
     for every training sequence. Other loaders copy to an equivalent loader.
     """
     import copy
-    from dataclasses import replace
 
     return replace(seq, camera=replace(seq.camera, loader=copy.copy(seq.camera.loader)))
 
@@ -223,8 +221,6 @@ def _take(frames: np.ndarray, idx: np.ndarray) -> np.ndarray:
 def _render_chunk(spec: DataSpec, which: str, names: tuple[str, ...],
                   hw: tuple[int, int]) -> list[np.ndarray]:
     """Worker of :func:`preload_frames`: the frames of sequences ``names`` of a split."""
-    from dataclasses import replace
-
     sub = replace(spec, train=names) if which == "train" else replace(spec, val=names)
     return [load_images(s, np.arange(len(s.camera)), hw) for s in load_split(sub, which)]
 
@@ -240,7 +236,6 @@ def preload_frames(cache: FrameCache, spec: DataSpec, which: str, sequences: lis
     """
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
-    from dataclasses import replace
 
     if workers < 1:
         raise ConfigError(f"load_workers must be >= 1, got {workers}")
@@ -332,8 +327,6 @@ def validation_arrays(sequences: list[Sequence], hw: tuple[int, int], augment=No
     ``default_rng([VALIDATION_DRAW_SEED, k])``, so every run with the same augmentation
     validates on the same perturbed set; its id is ``"<sequence id>|<perturbation>"``.
     """
-    from dataclasses import replace
-
     arrays = [prepare_sequence(s, hw, imu_bias=imu_bias) for s in sequences]
     if augment is None or augment.is_empty:
         return arrays

@@ -93,12 +93,9 @@ def parse_arg(arg: str | None) -> tuple[str, str, SimOptions]:
             elif key == "appearance":
                 kw["appearance"] = _bool(key, value)
             elif key == "imu":
-                from vio_bench.datasets.synthetic.randomise import IMU_GRADES
+                from vio_bench.datasets.synthetic.randomise import check_grade
 
-                if value.strip() not in IMU_GRADES:
-                    raise ConfigError(f"synthetic dataset option 'imu' in '{arg}': expected "
-                                      f"one of {', '.join(IMU_GRADES)}, got '{value}'")
-                kw["imu"] = value.strip()
+                kw["imu"] = check_grade(value.strip())
             else:
                 raise ConfigError(
                     f"unknown synthetic dataset option '{key}' in '{arg}'; known: duration, "

@@ -16,6 +16,7 @@ from typing import ClassVar, Self
 
 import numpy as np
 
+from vio_bench.core.errors import ConfigError
 from vio_bench.core.types import ImuNoise
 
 #: name -> (low, high, "uniform" | "log"): the appearance draw of a sequence.
@@ -31,6 +32,13 @@ APPEARANCE_RANGES: dict[str, tuple[float, float, str]] = {
 
 #: The ``imu`` option's values: the preset's IMU, or one drawn per sequence (:class:`MemsImu`).
 IMU_GRADES = ("preset", "mems")
+
+
+def check_grade(grade: str) -> str:
+    """``grade`` if it is one of :data:`IMU_GRADES`; else a :class:`ConfigError`."""
+    if grade not in IMU_GRADES:
+        raise ConfigError(f"imu grade '{grade}': expected one of {', '.join(IMU_GRADES)}")
+    return grade
 
 #: name -> (low, high, "uniform" | "log"): the IMU draw of a sequence (``imu=mems``); the
 #: factors scale the preset's noise densities and random walks.

@@ -36,7 +36,7 @@ from vio_bench.datasets.synthetic.frames import RenderedFrames, frames_of, prese
 from vio_bench.datasets.synthetic.imu import SensorTruth, ideal_imu, imu_errors, measure
 from vio_bench.datasets.synthetic.motion import car_trajectory, mav_trajectory, traffic_rate
 from vio_bench.datasets.synthetic.presets import Preset, get_preset, split_of_seed
-from vio_bench.datasets.synthetic.randomise import IMU_GRADES, Appearance, MemsImu
+from vio_bench.datasets.synthetic.randomise import Appearance, MemsImu, check_grade
 from vio_bench.datasets.synthetic.seeding import rng_for
 from vio_bench.datasets.synthetic.trajectory import SplineTrajectory, WarpedTrajectory
 
@@ -203,9 +203,7 @@ def simulate(
         raise ConfigError("truth must be a SensorTruth")
     _refuse_traffic(p, traffic)
     traffic, appearance = bool(traffic), bool(appearance)
-    grade = imu  # the name imu is the recorded series below
-    if grade not in IMU_GRADES:
-        raise ConfigError(f"imu grade '{grade}': expected one of {', '.join(IMU_GRADES)}")
+    grade = check_grade(imu)  # the name imu is the recorded series below
     mems = MemsImu.draw(rng_for(p.name, seed, "imu-grade")) if grade == "mems" else None
     look = Appearance.draw(rng_for(p.name, seed, "appearance")) if appearance else None
     res = tuple(int(x) for x in (resolution or p.resolution))
