@@ -126,6 +126,22 @@ def test_imu_translation_streams_like_the_whole_sequence(tmp_path, seq):
     assert np.linalg.norm(want[-1, :3, 3] - want[0, :3, 3]) > 0.1  # the IMU moved it
 
 
+def test_the_far_frame_streams_like_the_whole_sequence(tmp_path, seq):
+    """The streaming estimator derotates the far frame with the sequence's nominal camera and
+    carries its history exactly as the whole-sequence prediction does."""
+    torch.manual_seed(5)
+    m = VINet(preset_config("tiny", far_gap=3))
+    torch.nn.init.normal_(m.head.weight, std=0.3)
+    with torch.no_grad():
+        torch.nn.init.normal_(m.far_head[2].weight, std=0.3)
+    path = save_checkpoint(m, tmp_path / "f.pt", {"name": "f", "data": {"camera_rate_hz": 20.0}})
+    e = VINetEstimator().run(seq, {"checkpoint": str(path), "imu_bias": "none"})
+    arr = prepare_sequence(seq, m.cfg.input_hw)
+    assert arr.camera.shape == (2, 3, 3)
+    want = world_poses(arr.T_W_I[0], predict_arrays(m.eval(), arr, chunk=7))
+    np.testing.assert_allclose(e.trajectory.as_matrices(), want, atol=1e-6)
+
+
 def _minus_bias(seq, bias):
     imu = seq.imu
     fixed = type(imu)(imu.t_ns, imu.gyro - bias[:3], imu.accel - bias[3:])

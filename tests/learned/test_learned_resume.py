@@ -47,13 +47,15 @@ def _curves(path):
     return [{k: v for k, v in r.items() if k != "elapsed_s"} for r in csv.DictReader(open(path))]
 
 
-def test_a_stopped_run_continues_exactly(tmp_path, monkeypatch):
-    whole = train_main("vinet", out=tmp_path / "whole", **SMALL)
+@pytest.mark.parametrize("model", [{}, {"far_gap": 3}], ids=["plain", "far-frame"])
+def test_a_stopped_run_continues_exactly(tmp_path, monkeypatch, model):
+    small = {**SMALL, "model_options": model}
+    whole = train_main("vinet", out=tmp_path / "whole", **small)
     with monkeypatch.context() as m:
         _stop_after(m, 7)  # after the validation at step 6, inside the first epoch
         with pytest.raises(_Stop):
-            train_main("vinet", out=tmp_path / "parts", **SMALL)
-    parts = train_main("vinet", out=tmp_path / "parts", resume="yes", **SMALL)
+            train_main("vinet", out=tmp_path / "parts", **small)
+    parts = train_main("vinet", out=tmp_path / "parts", resume="yes", **small)
     assert (parts.steps, parts.epochs) == (whole.steps, whole.epochs) == (12, 2)
     raw_whole = _weights(tmp_path / "whole" / "vinet-aug-resume.pt")
     raw_parts = _weights(tmp_path / "parts" / "vinet-aug-resume.pt")

@@ -193,6 +193,23 @@ def test_train_main_with_imu_translation_from_a_plain_checkpoint(tmp_path):
     assert torch.count_nonzero(model.imu_gain_head.weight) > 0  # the gains were trained
 
 
+def test_train_main_with_the_far_frame_from_a_plain_checkpoint(tmp_path):
+    small = dict(preset="tiny", minutes=None, n_train=1, n_val=1, train_duration_s=2.0,
+                 val_duration_s=2.0, batch_size=2, window=8, threads=1)
+    first = train_main("vinet", out=tmp_path / "a", epochs=1, **small)
+    res = train_main("vinet", out=tmp_path / "b", epochs=2, lr=1e-3,
+                     init_weights=str(first.last_checkpoint),
+                     model_options={"far_gap": 3}, **small)
+    rows = list(csv.DictReader(open(res.curves)))
+    # it starts as the checkpoint it loads (the correction head's last layer is zero)
+    first_rows = list(csv.DictReader(open(first.curves)))
+    assert float(rows[0]["val_ate_m"]) == pytest.approx(float(first_rows[-1]["val_ate_m"]))
+    assert all(np.isfinite(float(r["val_ate_m"])) for r in rows)
+    model, _ = load_checkpoint(res.last_checkpoint)
+    assert model.cfg.far_gap == 3
+    assert torch.count_nonzero(model.far_head[2].weight) > 0  # the correction was trained
+
+
 def test_the_card_records_the_revision_training_started_from(tmp_path, monkeypatch):
     from vio_bench.learned import checkpoint
 

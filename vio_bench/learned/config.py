@@ -56,6 +56,14 @@ Departures, each configurable; ``paper`` has only the first:
   the core LSTM's output that starts at zero (``s = c = 1/2``), times ``imu_gain_scale``
   (as ``align_gain``: the gains' logits move that many times as fast). Without it, translation comes
   from images alone, which at 96 x 128 show about a pixel of parallax per pair.
+- ``far_gap`` (the longer visual baseline): the frame ``far_gap`` frames back, with the
+  gyro-predicted rotation since then removed by the homography ``K R K^-1`` of the nominal
+  calibration (:mod:`vio_bench.learned.far_frame`), is paired with the current frame and
+  goes through the same encoder as the frame pair, so it starts from the pair's trained
+  weights. A head (``far_hidden`` units, its last layer zero at the start) sees the far
+  pair's features and the model's own displacement since the far frame, and corrects the
+  pair's end position; a checkpoint without it starts unchanged. The correction enters the
+  pair's translation, so the frame-to-frame loss reaches the far pair directly.
 - ``imu_carry_state``: the IMU LSTM runs continuously at IMU rate and its state is carried
   from one frame pair to the next ("multi-rate LSTM"); ``False`` restarts it at every pair.
 """
@@ -131,6 +139,9 @@ class ModelConfig:
         imu_translation: blend the translation integrated from the accelerometer with the
             network's (``vinet`` only).
         imu_gain_scale: factor of the gain head's output (its logits).
+        far_gap: pair the current frame with the derotated frame this many frames back
+            (``0``: off; ``vinet`` with ``gyro_residual`` only).
+        far_hidden: hidden units of the far pair's correction head.
     """
 
     kind: str = "vinet"
@@ -154,6 +165,8 @@ class ModelConfig:
     align_gain: float = 20.0
     imu_translation: bool = False
     imu_gain_scale: float = 1.0
+    far_gap: int = 0
+    far_hidden: int = 128
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
@@ -174,6 +187,16 @@ class ModelConfig:
             raise ConfigError("imu_translation needs the IMU branch (kind 'vinet')")
         if not self.imu_gain_scale > 0:
             raise ConfigError(f"imu_gain_scale must be > 0, got {self.imu_gain_scale}")
+        if isinstance(self.far_gap, bool) or not isinstance(self.far_gap, int) or \
+                self.far_gap < 0 or self.far_gap == 1:
+            raise ConfigError(f"far_gap must be 0 (off) or an integer >= 2, got "
+                              f"{self.far_gap!r}")
+        if self.far_gap and not self.gyro_residual:
+            raise ConfigError("far_gap needs gyro_residual (the far frame is derotated by "
+                              "the gyro; kind 'vinet')")
+        if isinstance(self.far_hidden, bool) or not isinstance(self.far_hidden, int) or \
+                self.far_hidden < 1:
+            raise ConfigError(f"far_hidden must be an integer >= 1, got {self.far_hidden!r}")
         if not self.align_gain > 0:
             raise ConfigError(f"align_gain must be > 0, got {self.align_gain}")
         if len(self.input_hw) != 2 or min(self.input_hw) < 8:

@@ -176,6 +176,8 @@ class SequenceArrays:
         imu_delta: ``(M, 7)`` accelerometer integrals of each pair (:func:`integrate_accel`).
         v_I, g_I: ``(M, 3)`` ground-truth velocity and gravity in the body frame at each
             frame (:func:`gt_velocity_gravity`), or ``None`` without ground truth.
+        camera: ``(2, 3, 3)`` the nominal ``K`` at the model input size and ``R_I_C``
+            (:func:`~vio_bench.learned.far_frame.camera_matrices`), or ``None`` without images.
     """
 
     id: str
@@ -190,6 +192,7 @@ class SequenceArrays:
     imu_delta: np.ndarray | None = None
     v_I: np.ndarray | None = None
     g_I: np.ndarray | None = None
+    camera: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.t_ns.shape[0])
@@ -277,10 +280,21 @@ def prepare_sequence(
     if gt is not None and np.all(gt.trajectory.covers(t)):
         T = gt.trajectory.interpolate(t).as_matrices()
         v_I, g_I = gt_velocity_gravity(seq, t, T)
-    imgs = None
+    imgs = cam = None
     if hw is not None:
         imgs = images(idx) if images is not None else load_images(seq, idx, hw)
-    return SequenceArrays(seq.id, t, idx, imgs, imu, start, end, rotvec, T, delta, v_I, g_I)
+        cam = model_camera(seq, hw)
+    return SequenceArrays(seq.id, t, idx, imgs, imu, start, end, rotvec, T, delta, v_I, g_I,
+                          cam)
+
+
+def model_camera(seq: Sequence, hw: tuple[int, int]) -> np.ndarray:
+    """``(2, 3, 3)`` the nominal camera of ``seq`` at the model input ``hw``: ``K`` scaled as
+    :func:`resize_frame` scales the image, and ``R_I_C``."""
+    from vio_bench.learned.far_frame import camera_matrices
+
+    cam = seq.calib.camera.scaled(hw[1], hw[0])
+    return camera_matrices(cam.K, seq.calib.T_I_C[:3, :3])
 
 
 @dataclass(frozen=True, eq=False)
@@ -293,6 +307,7 @@ class Window:
     gyro_rotvec: np.ndarray
     T_W_I: np.ndarray | None
     imu_delta: np.ndarray | None = None
+    camera: np.ndarray | None = None
 
 
 def make_window(arr: SequenceArrays, k0: int, length: int) -> Window:
@@ -315,7 +330,7 @@ def make_window(arr: SequenceArrays, k0: int, length: int) -> Window:
     T = arr.T_W_I[k0 : k1 + 1] if arr.T_W_I is not None else None
     delta = arr.imu_delta[k0 + 1 : k1 + 1] if arr.imu_delta is not None else None
     return Window(images, imu, lens, arr.gyro_rotvec[k0 + 1 : k1 + 1].astype(np.float32), T,
-                  delta)
+                  delta, arr.camera)
 
 
 @dataclass(frozen=True, eq=False)
@@ -334,6 +349,8 @@ class WindowBatch:
         imu_delta: ``(B, T, 7) float64`` accelerometer integrals, or ``None``.
         v_origin, g_origin: ``(B, 3) float64`` ground-truth velocity and gravity in the body
             frame at each lane's origin (what a reset starts from), or ``None``.
+        camera: ``(B, 2, 3, 3) float64`` each lane's nominal camera (:class:`SequenceArrays`),
+            or ``None``.
     """
 
     images: object
@@ -346,6 +363,7 @@ class WindowBatch:
     imu_delta: object = None
     v_origin: object = None
     g_origin: object = None
+    camera: object = None
 
 
 def collate(windows: list[Window], origins: list[np.ndarray] | None = None,
@@ -376,6 +394,8 @@ def collate(windows: list[Window], origins: list[np.ndarray] | None = None,
                    if all(w.imu_delta is not None for w in windows) else None),
         v_origin=_stacked(starts, 0),
         g_origin=_stacked(starts, 1),
+        camera=(torch.from_numpy(np.stack([w.camera for w in windows]))
+                if all(w.camera is not None for w in windows) else None),
     )
 
 

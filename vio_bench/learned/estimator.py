@@ -48,16 +48,24 @@ class StepRunner:
         model: a :class:`~vio_bench.learned.model.VINet` (eval mode).
         velocity, gravity: ``(3,)`` velocity (m/s) and gravity (m/s^2) in the body frame at the
             start, from the initial state: needed by a model with ``imu_translation``.
+        camera: ``(2, 3, 3)`` the nominal camera at the model input size
+            (:func:`~vio_bench.learned.data.model_camera`): needed by a model with
+            ``far_gap``.
     """
 
     def __init__(self, model, velocity: np.ndarray | None = None,
-                 gravity: np.ndarray | None = None) -> None:
+                 gravity: np.ndarray | None = None, camera: np.ndarray | None = None) -> None:
+        import torch
+
         self.model = model
         self.hw = model.cfg.input_hw
         self.state = None
+        self.camera = None
+        if model.cfg.far_gap:
+            if camera is None:
+                raise ValueError("far_gap: StepRunner needs the camera")
+            self.camera = torch.from_numpy(np.asarray(camera, np.float64))[None]
         if model.cfg.imu_translation:
-            import torch
-
             if velocity is None or gravity is None:
                 raise ValueError("imu_translation: StepRunner needs the start velocity and "
                                  "gravity")
@@ -107,7 +115,7 @@ class StepRunner:
             out, self.state = self.model(
                 images, torch.from_numpy(x), torch.tensor([[n]]),
                 torch.from_numpy(rv.astype(np.float32))[None, None], state=self.state,
-                imu_delta=delta,
+                imu_delta=delta, camera=self.camera,
             )
         if out.align is not None:
             self.align = out.align[0, -1].cpu().numpy().astype(np.float64)
@@ -219,7 +227,7 @@ class LearnedEstimator:
 
         import torch
 
-        from vio_bench.learned.data import resize_frame
+        from vio_bench.learned.data import model_camera, resize_frame
 
         p = self.check_params(params)
         torch.set_num_threads(int(p["threads"]))
@@ -228,10 +236,11 @@ class LearnedEstimator:
         T0 = np.asarray(init.state.T_W_I, dtype=np.float64)
         bias = bias_vector(init.state.gyro_bias, init.state.accel_bias, p["imu_bias"])
         R0 = T0[:3, :3]
-        runner = StepRunner(model, R0.T @ np.asarray(init.state.v_W, np.float64),
-                            R0.T @ np.asarray(seq.calib.gravity_W, np.float64))
-        out = PoseCollector()
         hw = model.cfg.input_hw
+        runner = StepRunner(model, R0.T @ np.asarray(init.state.v_W, np.float64),
+                            R0.T @ np.asarray(seq.calib.gravity_W, np.float64),
+                            model_camera(seq, hw))
+        out = PoseCollector()
         trained_rate = card.get("data", {}).get("camera_rate_hz")
         if trained_rate and abs(seq.calib.camera_rate_hz / trained_rate - 1.0) > 0.2:
             log.warning("%s: camera rate %.1f Hz, the model was trained at %.1f Hz",

@@ -22,6 +22,7 @@ def batch_inputs(batch, device: str = "cpu") -> dict:
         "imu_len": batch.imu_len.to(device),
         "gyro_rotvec": batch.gyro_rotvec.to(device),
         "imu_delta": None if batch.imu_delta is None else batch.imu_delta.to(device),
+        "camera": None if batch.camera is None else batch.camera.to(device),
     }
 
 

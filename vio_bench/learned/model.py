@@ -22,8 +22,10 @@ import torch
 from torch import nn
 from torch.nn.utils.rnn import pack_padded_sequence, pad_packed_sequence
 
+from vio_bench.learned import far_frame
 from vio_bench.learned import geometry as lie
 from vio_bench.learned.config import ModelConfig
+from vio_bench.learned.far_frame import FarState
 
 
 @dataclass(frozen=True, eq=False)
@@ -40,6 +42,7 @@ class VINetState:
             (``imu_translation`` only, else ``None``).
         gravity: ``(B, 3)`` float64 gravity in the start frame ``I0``, m/s^2
             (``imu_translation`` only).
+        far: the far frame's history (``far_gap`` only; ``None`` before the first window).
     """
 
     core: tuple[torch.Tensor, torch.Tensor]
@@ -48,6 +51,7 @@ class VINetState:
     accel_sum: torch.Tensor | None = None
     velocity: torch.Tensor | None = None
     gravity: torch.Tensor | None = None
+    far: FarState | None = None
 
     def detach(self) -> VINetState:
         """The same values cut from the autograd graph (the BPTT truncation point)."""
@@ -58,7 +62,7 @@ class VINetState:
 
         return VINetState((self.core[0].detach(), self.core[1].detach()), imu,
                           self.pose.detach(), d(self.accel_sum), d(self.velocity),
-                          d(self.gravity))
+                          d(self.gravity), None if self.far is None else self.far.detach())
 
     def reset(self, mask: torch.Tensor, velocity: torch.Tensor | None = None,
               gravity: torch.Tensor | None = None) -> VINetState:
@@ -84,8 +88,9 @@ class VINetState:
             m = mask.bool()[:, None]
             vel = torch.where(m, velocity.to(vel), vel)
             grav = torch.where(m, gravity.to(grav), grav)
+        far = None if self.far is None else self.far.reset(mask)
         return VINetState(z(self.core), None if self.imu is None else z(self.imu), pose, acc,
-                          vel, grav)
+                          vel, grav, far)
 
 
 @dataclass(frozen=True, eq=False)
@@ -159,6 +164,10 @@ class VINet(nn.Module):
             self.align_head = nn.Linear(3, 3)
         if cfg.imu_translation:  # gains s (translation blend) and c (velocity correction)
             self.imu_gain_head = nn.Linear(cfg.core_hidden, 6)
+        if cfg.far_gap:  # the far pair's correction of the model's own far-gap displacement
+            self.far_head = nn.Sequential(nn.Linear(self.visual_dim + 3, cfg.far_hidden),
+                                          nn.LeakyReLU(0.1), nn.Linear(cfg.far_hidden, 3))
+            self.far_scale_m = cfg.far_gap * cfg.head_scale[1]
         self.composition = SE3Composition()
         scale = [cfg.head_scale[0]] * 3 + [cfg.head_scale[1]] * 3
         self.register_buffer("head_scale", torch.tensor(scale), persistent=False)
@@ -179,6 +188,9 @@ class VINet(nn.Module):
         if self.cfg.imu_translation:  # starts at s = c = 1/2
             nn.init.zeros_(self.imu_gain_head.weight)
             nn.init.zeros_(self.imu_gain_head.bias)
+        if self.cfg.far_gap:  # starts with no correction
+            nn.init.zeros_(self.far_head[2].weight)
+            nn.init.zeros_(self.far_head[2].bias)
 
     # state ----------------------------------------------------------------------------------
     def initial_state(self, batch: int, device: torch.device | str | None = None,
@@ -225,12 +237,16 @@ class VINet(nn.Module):
         Returns:
             ``(B, T, visual_dim)``.
         """
-        B, T1, H, W = images.shape
-        stack = [images[:, :-1], images[:, 1:]]
-        x = torch.stack(stack, dim=2).to(self.head.weight.dtype) / 255.0
+        return self.pair_features(images[:, :-1], images[:, 1:])
+
+    def pair_features(self, first: torch.Tensor, second: torch.Tensor) -> torch.Tensor:
+        """Flattened encoder maps of frame pairs ``(first, second)``, each ``(B, T, H, W)``:
+        ``(B, T, visual_dim)``."""
+        B, T, H, W = first.shape
+        x = torch.stack([first, second], dim=2).to(self.head.weight.dtype) / 255.0
         x = (x - self.cfg.pixel_mean) / self.cfg.pixel_std
-        f = self.encoder(x.reshape(B * (T1 - 1), len(stack), H, W)).flatten(1)
-        return self.dropout(f).reshape(B, T1 - 1, -1)
+        f = self.encoder(x.reshape(B * T, 2, H, W)).flatten(1)
+        return self.dropout(f).reshape(B, T, -1)
 
     def imu_features(
         self, imu: torch.Tensor, imu_len: torch.Tensor,
@@ -291,6 +307,7 @@ class VINet(nn.Module):
         gyro_rotvec: torch.Tensor | None = None,
         state: VINetState | None = None,
         imu_delta: torch.Tensor | None = None,
+        camera: torch.Tensor | None = None,
     ) -> tuple[VINetOutput, VINetState]:
         """Run a window of ``T`` frame pairs.
 
@@ -304,6 +321,9 @@ class VINet(nn.Module):
                 ``imu_translation`` start from :meth:`initial_state` with the velocity).
             imu_delta: ``(B, T, 7)`` accelerometer integrals ``(dv, dp, dt)`` of each pair
                 (``data.integrate_accel``), needed when ``cfg.imu_translation``.
+            camera: ``(B, 2, 3, 3)`` ``K`` at the model input size and ``R_I_C`` of each lane
+                (:func:`~vio_bench.learned.far_frame.camera_matrices`), needed when
+                ``cfg.far_gap``.
 
         Returns:
             ``(output, state)``; ``state`` is still attached to the graph (call
@@ -332,35 +352,72 @@ class VINet(nn.Module):
         if cfg.gyro_align == "gravity":
             gyro_rotvec, align, accel_sum = self._aligned_prior(imu, imu_len, gyro_rotvec,
                                                                 accel_sum)
+        far_feats = far_poses = new_far = None
+        if cfg.far_gap:
+            far_feats, far_poses, new_far = self._far_inputs(images, gyro_rotvec, camera, state)
         x = torch.cat(parts, dim=-1)  # (B, T, D)
         hc = state.core
         pose = state.pose
         xis, poses = [], []
+        out_all = None
         if self.feedback_dim == 0:
-            out, hc = self.core_lstm(x, hc)
-            raw = self.head(out) * self.head_scale
-            for t in range(T):
-                xi = self._with_prior(raw[:, t], gyro_rotvec, t)
-                if cfg.imu_translation:
-                    xi, vel = self._imu_translation(xi, out[:, t], pose, vel, state.gravity,
-                                                    imu_delta[:, t])
-                pose = self.composition(pose, xi)
-                xis.append(xi)
-                poses.append(pose)
-        else:
-            for t in range(T):
+            out_all, hc = self.core_lstm(x, hc)
+            raw_all = self.head(out_all) * self.head_scale
+        for t in range(T):
+            if out_all is None:
                 fb = lie.pose_vector(pose).to(x.dtype)
                 fb = torch.cat([fb[:, :3] / cfg.pose_scale_m, fb[:, 3:]], dim=-1)
                 out, hc = self.core_lstm(torch.cat([x[:, t], fb], dim=-1)[:, None], hc)
-                xi = self._with_prior(self.head(out[:, 0]) * self.head_scale, gyro_rotvec, t)
-                if cfg.imu_translation:
-                    xi, vel = self._imu_translation(xi, out[:, 0], pose, vel, state.gravity,
-                                                    imu_delta[:, t])
-                pose = self.composition(pose, xi)
-                xis.append(xi)
-                poses.append(pose)
+                out, raw = out[:, 0], self.head(out[:, 0]) * self.head_scale
+            else:
+                out, raw = out_all[:, t], raw_all[:, t]
+            xi = self._with_prior(raw, gyro_rotvec, t)
+            if cfg.imu_translation:
+                xi, vel = self._imu_translation(xi, out, pose, vel, state.gravity,
+                                                imu_delta[:, t])
+            if cfg.far_gap:
+                xi = self._far_correction(xi, far_feats[:, t], far_poses[t], pose)
+                far_poses.append(self.composition(pose, xi))
+            pose = self.composition(pose, xi)
+            xis.append(xi)
+            poses.append(pose)
+        if cfg.far_gap:
+            new_far = FarState(new_far[0], new_far[1],
+                               torch.stack(far_poses[-cfg.far_gap:-1], 1), new_far[2])
         output = VINetOutput(torch.stack(xis, 1), torch.stack(poses, 1), align)
-        return output, VINetState(hc, imu_state, pose, accel_sum, vel, state.gravity)
+        return output, VINetState(hc, imu_state, pose, accel_sum, vel, state.gravity, new_far)
+
+    def _far_inputs(self, images: torch.Tensor, gyro_rotvec: torch.Tensor | None,
+                    camera: torch.Tensor | None, state: VINetState):
+        """The far pairs' features, the poses the far frames were at, and the history to carry
+        (:mod:`~vio_bench.learned.far_frame`).
+
+        Returns:
+            ``(features (B, T, visual_dim), poses [N x (B, 4, 4)] at frames k0-N+1 .. k0,
+            (frames, rotvec, valid) of the next history)``.
+        """
+        gap = self.cfg.far_gap
+        if gyro_rotvec is None or camera is None:
+            raise ValueError("far_gap is on: gyro_rotvec and camera are required")
+        T = images.shape[1] - 1
+        frames, rv, hist_poses = far_frame.full_history(gap, images, gyro_rotvec, state.pose,
+                                                        state.far)
+        R = far_frame.far_rotations(gap, rv, T)
+        warped = far_frame.derotate(frames[:, :T], R, camera.to(images.device))
+        feats = self.pair_features(warped, images[:, 1:])
+        valid = torch.ones(images.shape[0], dtype=torch.bool, device=images.device)
+        carry = (frames[:, -gap:-1], rv[:, -(gap - 1):].detach(), valid)
+        return feats, list(hist_poses.unbind(1)), carry
+
+    def _far_correction(self, xi: torch.Tensor, feats: torch.Tensor, T_far: torch.Tensor,
+                        pose: torch.Tensor) -> torch.Tensor:
+        """``xi`` with the far pair's correction: the head sees the far pair and the model's
+        own displacement since the far frame (with this pair's ``xi``) and moves the pair's
+        end position (:func:`~vio_bench.learned.far_frame.translation_correction`)."""
+        own = far_frame.own_displacement(T_far, self.composition(pose, xi))
+        inp = torch.cat([feats, (own / self.far_scale_m).to(feats.dtype)], dim=-1)
+        delta = self.far_head(inp) * self.far_scale_m
+        return far_frame.translation_correction(xi, delta)
 
     def _aligned_prior(self, imu: torch.Tensor, imu_len: torch.Tensor, gyro_rotvec: torch.Tensor,
                        accel_sum: torch.Tensor | None):

@@ -181,16 +181,20 @@ def _carried_values(state) -> dict[str, Any]:
     """The recurrent state carried between windows, as tensors (``VINetState``'s fields)."""
     return {"core": list(state.core), "imu": None if state.imu is None else list(state.imu),
             "pose": state.pose, "accel_sum": state.accel_sum, "velocity": state.velocity,
-            "gravity": state.gravity}
+            "gravity": state.gravity,
+            "far": None if state.far is None else {
+                "frames": state.far.frames, "rotvec": state.far.rotvec,
+                "poses": state.far.poses, "valid": state.far.valid}}
 
 
 def _carried_state(values: dict[str, Any]):
+    from vio_bench.learned.far_frame import FarState
     from vio_bench.learned.model import VINetState
 
-    imu = values["imu"]
+    imu, far = values["imu"], values.get("far")
     return VINetState(tuple(values["core"]), None if imu is None else tuple(imu),
                       values["pose"], values["accel_sum"], values.get("velocity"),
-                      values.get("gravity"))
+                      values.get("gravity"), None if far is None else FarState(**far))
 
 
 def _remove_later_steps(out: Path, name: str, step: int) -> None:

@@ -20,7 +20,8 @@ log = logging.getLogger(__name__)
 #: ``--init-weights`` may start from a model without it (the head then starts at its
 #: initial value and the rest is loaded). ``align_gain`` scales the alignment head.
 ADDED_HEADS = {"gyro_align": "align_head.", "align_gain": "align_head.",
-               "imu_translation": "imu_gain_head.", "imu_gain_scale": "imu_gain_head."}
+               "imu_translation": "imu_gain_head.", "imu_gain_scale": "imu_gain_head.",
+               "far_gap": "far_head.", "far_hidden": "far_head."}
 #: Normalisation constants a model may change when it starts from a checkpoint: the weights
 #: they act through are rescaled so that the model computes the same function at the start
 #: (``head_scale``: the se(3) head's rows; ``pose_scale_m``: the core LSTM's input weights of
@@ -82,6 +83,9 @@ def load_whole(model, path: str) -> str:
                               f"differs from this model's '{model.cfg.gyro_align}'")
         if "imu_translation" in diff and source.cfg.imu_translation:
             raise ConfigError(f"init_weights {path}: it has imu_translation, this model not")
+        if {"far_gap", "far_hidden"} & set(diff) and source.cfg.far_gap:
+            raise ConfigError(f"init_weights {path}: its far_gap {source.cfg.far_gap} (far_hidden "
+                              f"{source.cfg.far_hidden}) differs from this model's")
         missing, unexpected = model.load_state_dict(state, strict=False)
         if unexpected or any(not k.startswith(new_heads) for k in missing):
             raise ConfigError(f"init_weights {path}: weights do not match "
