@@ -67,6 +67,7 @@ CASES = {
         "kitti-like test-1 traffic": _sim("kitti-like", ("test", 1), 40.0, traffic=True),
         "euroc-like train-5 appearance, mems IMU": _sim("euroc-like", ("train", 5),
                                                        appearance=True, imu="mems"),
+        "euroc-like val-2 lens": _sim("euroc-like", ("val", 2), lens=True),
     },
     "semireal": {
         "V1_01_easy scale 0.25": _spec("semireal:DATA/euroc/V1_01_easy?scale=0.25/V1_01_easy",

@@ -10,8 +10,10 @@ from vio_bench.datasets.synthetic import open_dataset, simulate
 from vio_bench.datasets.synthetic.presets import get_preset
 from vio_bench.datasets.synthetic.randomise import (
     APPEARANCE_RANGES,
+    LENS_RANGES,
     MEMS_RANGES,
     Appearance,
+    Lens,
     MemsImu,
 )
 
@@ -92,3 +94,54 @@ def test_options_parse_and_refuse_bad_values():
         open_dataset("euroc-like,appearance=maybe")
     with pytest.raises(ConfigError, match="imu grade 'x'"):
         simulate("euroc-like", SEED, 1.0, imu="x")
+
+
+def test_a_drawn_lens_is_rendered_through_and_handed_over():
+    import cv2
+
+    from vio_bench.datasets.synthetic.camera_model import pixel_rays, project
+
+    plain = simulate("euroc-like", SEED, 1.0)
+    drawn = simulate("euroc-like", SEED, 1.0, lens=True)
+    assert drawn.id == plain.id + ",lens=1"
+    np.testing.assert_array_equal(drawn.imu.gyro, plain.imu.gyro)
+    cam, ref = drawn.calib.camera, plain.calib.camera
+    assert cam.has_distortion and (cam.width, cam.height) == (ref.width, ref.height)
+    drawn_lens = drawn.meta["lens"]
+    for name, (lo, hi, _) in LENS_RANGES.items():
+        assert lo <= drawn_lens[name] <= hi
+    assert Lens(**drawn_lens).camera(ref) == cam
+    # the drawn frame, looked up through the handed-over calibration at the rays of the plain
+    # pinhole's pixels, is the plain frame
+    x, y = pixel_rays(ref)
+    u, v = project(np.stack([x, y, np.ones_like(x)], -1), cam)
+    a = drawn.camera.frame(3).astype(np.float32)
+    back = cv2.remap(a, u.astype(np.float32), v.astype(np.float32), cv2.INTER_LINEAR)
+    b = plain.camera.frame(3).astype(np.float32)
+    inside = (u > 2) & (u < cam.width - 3) & (v > 2) & (v < cam.height - 3)
+    assert inside.mean() > 0.5
+    assert np.corrcoef(back[inside], b[inside])[0, 1] > 0.9
+    assert np.corrcoef(a[inside], b[inside])[0, 1] < np.corrcoef(back[inside], b[inside])[0, 1]
+    other = simulate("euroc-like", SEED + 1, 1.0, lens=True).meta["lens"]
+    assert other != drawn_lens
+    with pytest.raises(ConfigError, match="lens"):
+        simulate("euroc-like", SEED, 1.0, lens=True, distortion=True)
+
+
+@pytest.mark.parametrize("preset", ["euroc-like", "kitti-like"])
+def test_every_lens_draw_maps_the_image_one_to_one(preset):
+    """The radial distortion keeps growing out to the corners (no fold) for draws over the
+    whole range."""
+    from vio_bench.datasets.synthetic.camera_model import undistort
+    from vio_bench.datasets.synthetic.seeding import rng_for
+
+    base = get_preset(preset).camera()
+    for seed in range(300):
+        cam = Lens.draw(rng_for(preset, seed, "lens")).camera(base)
+        corners = [((u - cam.cx) / cam.fx, (v - cam.cy) / cam.fy)
+                   for u in (0, cam.width - 1) for v in (0, cam.height - 1)]
+        k1, k2 = cam.distortion[:2]
+        for xd, yd in corners:
+            x, y = undistort(np.array(xd), np.array(yd), cam.distortion)
+            r2 = float(x * x + y * y)
+            assert 1 + 3 * k1 * r2 + 5 * k2 * r2 * r2 > 0.1, (seed, cam)

@@ -545,6 +545,9 @@ def data_make(
     imu: Annotated[str, typer.Option(
         help="IMU grade: preset, or mems (noise and biases drawn for the sequence).")]
     = "preset",
+    lens: Annotated[bool, typer.Option(
+        help="The camera's focal length, principal point and distortion drawn for the "
+        "sequence (and written to its calibration).")] = False,
     overwrite: Annotated[bool, typer.Option(help="Write into an existing folder.")] = False,
 ) -> None:
     """Simulate a sequence and write it in the EuRoC ASL layout."""
@@ -555,8 +558,8 @@ def data_make(
         if duration is None:
             duration = get_preset(preset.value).splits["test"].duration_s
         path = write_euroc(simulate(preset.value, seed=seed, duration_s=duration,
-                                    traffic=traffic, appearance=appearance, imu=imu), out,
-                           overwrite=overwrite)
+                                    traffic=traffic, appearance=appearance, imu=imu, lens=lens),
+                           out, overwrite=overwrite)
     typer.echo(f"wrote {path}")
 
 

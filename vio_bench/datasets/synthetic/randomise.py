@@ -1,11 +1,13 @@
-"""Per-sequence randomisation of what the sensors record: the camera's photometry and the IMU's
-noise and biases (the ``appearance=1`` and ``imu=mems`` options of the synthetic dataset).
+"""Per-sequence randomisation of what the sensors record: the camera's photometry, its lens
+and the IMU's noise and biases (the ``appearance=1``, ``lens=1`` and ``imu=mems`` options of
+the synthetic dataset).
 
 Each sequence draws its own values once, from its own seeded stream, so a sequence is the same
-on every machine and two sequences differ. The ranges are in :data:`APPEARANCE_RANGES` and
-:data:`MEMS_RANGES` (docs/data.md has the table). The world, its textures, the trajectory and
-the camera geometry are not drawn: the same sequence with and without these options shows the
-same scene along the same path.
+on every machine and two sequences differ. The ranges are in :data:`APPEARANCE_RANGES`,
+:data:`LENS_RANGES` and :data:`MEMS_RANGES` (docs/data.md has the table). The world, its
+textures, the trajectory and the resolution are not drawn: the same sequence with and without
+these options shows the same scene along the same path. A drawn lens is handed over in the
+calibration, as a calibrated real camera's is.
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ from typing import ClassVar, Self
 import numpy as np
 
 from vio_bench.core.errors import ConfigError
-from vio_bench.core.types import ImuNoise
+from vio_bench.core.types import ImuNoise, PinholeCamera
 
 #: name -> (low, high, "uniform" | "log"): the appearance draw of a sequence.
 APPEARANCE_RANGES: dict[str, tuple[float, float, str]] = {
@@ -28,6 +30,18 @@ APPEARANCE_RANGES: dict[str, tuple[float, float, str]] = {
     "blur_px": (0.0, 1.5, "uniform"),  # Gaussian sigma, pixels
     "noise_std": (0.0, 6.0, "uniform"),  # additive Gaussian noise, grey levels
     "flicker": (0.0, 0.05, "uniform"),  # std of a per-frame exposure gain
+}
+
+#: name -> (low, high, "uniform" | "log"): the lens draw of a sequence (``lens=1``).
+LENS_RANGES: dict[str, tuple[float, float, str]] = {
+    "focal_factor": (0.85, 1.25, "log"),  # times the preset's focal length
+    "aspect": (0.97, 1.03, "log"),  # fy / fx
+    "cx_shift": (-0.03, 0.03, "uniform"),  # principal point offset, fraction of the width
+    "cy_shift": (-0.03, 0.03, "uniform"),  # ... of the height
+    "k1": (-0.3, 0.0, "uniform"),  # radial distortion (barrel)
+    "k2_ratio": (0.2, 0.4, "uniform"),  # k2 = -k1 * k2_ratio (EuRoC's camera: 0.26)
+    "p1": (-1e-3, 1e-3, "uniform"),  # tangential distortion
+    "p2": (-1e-3, 1e-3, "uniform"),
 }
 
 #: The ``imu`` option's values: the preset's IMU, or one drawn per sequence (:class:`MemsImu`).
@@ -113,6 +127,31 @@ class Appearance(_Drawn):
             x = gaussian_filter(x, self.blur_px, mode="nearest")
         x = 255.0 * x + rng.normal(0.0, self.noise_std, x.shape)
         return np.clip(np.rint(x), 0, 255).astype(np.uint8)
+
+
+@dataclass(frozen=True)
+class Lens(_Drawn):
+    """One sequence's camera intrinsics and distortion (see :data:`LENS_RANGES`)."""
+
+    RANGES: ClassVar = LENS_RANGES
+
+    focal_factor: float
+    aspect: float
+    cx_shift: float
+    cy_shift: float
+    k1: float
+    k2_ratio: float
+    p1: float
+    p2: float
+
+    def camera(self, base: PinholeCamera) -> PinholeCamera:
+        """``base`` (the preset's pinhole at the sequence's resolution) with this lens."""
+        fx = base.fx * self.focal_factor
+        return PinholeCamera(
+            base.width, base.height, fx, fx * self.aspect,
+            base.cx + self.cx_shift * base.width, base.cy + self.cy_shift * base.height,
+            (self.k1, -self.k1 * self.k2_ratio, self.p1, self.p2),
+        )
 
 
 @dataclass(frozen=True)

@@ -36,7 +36,7 @@ from vio_bench.datasets.synthetic.frames import RenderedFrames, frames_of, prese
 from vio_bench.datasets.synthetic.imu import SensorTruth, ideal_imu, imu_errors, measure
 from vio_bench.datasets.synthetic.motion import car_trajectory, mav_trajectory, traffic_rate
 from vio_bench.datasets.synthetic.presets import Preset, get_preset, split_of_seed
-from vio_bench.datasets.synthetic.randomise import Appearance, MemsImu, check_grade
+from vio_bench.datasets.synthetic.randomise import Appearance, Lens, MemsImu, check_grade
 from vio_bench.datasets.synthetic.seeding import rng_for
 from vio_bench.datasets.synthetic.trajectory import SplineTrajectory, WarpedTrajectory
 
@@ -124,7 +124,7 @@ def _generate(p: Preset, seed: int, duration_ns: int, truth: SensorTruth,
 
 def _suffix(preset: Preset, split: str, duration_s: float, truth: SensorTruth,
             imu_noise: bool, resolution: tuple[int, int], image_noise_std: float,
-            distortion: bool, traffic: bool, appearance: bool, imu: str) -> str:
+            distortion: bool, traffic: bool, appearance: bool, imu: str, lens: bool) -> str:
     parts = []
     if duration_s != _default_duration(preset, split):
         parts.append(f"duration={duration_s:g}")
@@ -138,6 +138,8 @@ def _suffix(preset: Preset, split: str, duration_s: float, truth: SensorTruth,
         parts.append("traffic=1")
     if appearance:
         parts.append("appearance=1")
+    if lens:
+        parts.append("lens=1")
     if imu != "preset":
         parts.append(f"imu={imu}")
     if not imu_noise:
@@ -161,6 +163,7 @@ def simulate(
     traffic: bool = False,
     appearance: bool = False,
     imu: str = "preset",
+    lens: bool = False,
 ) -> Sequence:
     """Simulate one sequence (cached on disk; frames are rendered when first asked for).
 
@@ -184,6 +187,9 @@ def simulate(
         imu: ``"preset"`` (the preset's IMU grade) or ``"mems"`` (noise densities, random
             walks and initial biases drawn for the sequence, :class:`~.randomise.MemsImu`;
             the calibration hands over the drawn densities, not the biases).
+        lens: the camera's focal length, aspect, principal point and radial-tangential
+            distortion drawn for the sequence (:class:`~.randomise.Lens`), rendered through
+            and handed over in the calibration; not with ``distortion``, which it replaces.
 
     Returns:
         the sequence, id ``"synthetic/<preset>/<name>[,<non-default options>]"``.
@@ -202,7 +208,9 @@ def simulate(
     if not isinstance(truth, SensorTruth):
         raise ConfigError("truth must be a SensorTruth")
     _refuse_traffic(p, traffic)
-    traffic, appearance = bool(traffic), bool(appearance)
+    traffic, appearance, lens = bool(traffic), bool(appearance), bool(lens)
+    if lens and distortion:
+        raise ConfigError("lens=1 draws the distortion of each sequence; leave distortion off")
     grade = check_grade(imu)  # the name imu is the recorded series below
     mems = MemsImu.draw(rng_for(p.name, seed, "imu-grade")) if grade == "mems" else None
     look = Appearance.draw(rng_for(p.name, seed, "appearance")) if appearance else None
@@ -210,6 +218,9 @@ def simulate(
     if len(res) != 2:
         raise ConfigError(f"resolution must be (width, height), got {resolution!r}")
     calib = p.calibration(res, distortion)  # validates the resolution
+    if lens:
+        drawn = Lens.draw(rng_for(p.name, seed, "lens"))
+        calib = replace(calib, camera=drawn.camera(calib.camera))
     if mems is not None:
         calib = replace(calib, imu_noise=mems.noise(p.imu_noise))
     duration_ns = int(round(duration_s * 1e9))
@@ -227,9 +238,11 @@ def simulate(
         params["traffic"] = True
     if appearance:
         params["appearance"] = True
+    if lens:  # the frames differ (the frame cache follows the key)
+        params["lens"] = True
     if mems is not None:
         params["imu"] = grade
-    if appearance or mems is not None:  # their draws and photometry: in neither fingerprint
+    if appearance or lens or mems is not None:  # their draws and photometry: in neither fingerprint
         params["randomise_code"] = cache.source_fingerprint("randomise")
     key = cache.cache_key(params)
     arrays = cache.load(key, params)
@@ -239,7 +252,7 @@ def simulate(
     split, name = sequence_name(p, seed)
     seq_id = f"synthetic/{p.name}/{name}" + _suffix(
         p, split, duration_s, truth, imu_noise, res, image_noise_std, distortion, traffic,
-        appearance, grade
+        appearance, grade, lens
     )
     imu = ImuSeries(arrays["imu_t_ns"], arrays["gyro"], arrays["accel"])
     gt = GroundTruth(
@@ -268,6 +281,8 @@ def simulate(
     }
     if look is not None:
         meta["appearance"] = look.to_dict()
+    if lens:
+        meta["lens"] = drawn.to_dict()
     if mems is not None:
         meta["imu_grade"] = {"grade": grade, **mems.to_dict()}
     if p.world == "street":  # a car: its driving frame's x axis is forward
