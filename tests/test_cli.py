@@ -382,3 +382,18 @@ def test_data_make_writes_a_sequence_with_drawn_photometry_and_imu(tmp_path):
     assert not np.array_equal(drawn.camera.frame(0), plain.camera.frame(0))
     assert drawn.calib.imu_noise != plain.calib.imu_noise  # the drawn densities, written
     np.testing.assert_allclose(drawn.groundtruth.trajectory.p, plain.groundtruth.trajectory.p)
+
+
+def test_data_make_writes_a_sequence_with_a_drawn_lens(tmp_path):
+    from vio_bench.datasets.euroc import read_euroc
+    from vio_bench.datasets.synthetic import simulate
+
+    out = tmp_path / "lens"
+    result = invoke("data", "make", "synthetic", "--lens", "--duration", "1", "--out", str(out))
+    assert result.exit_code == 0, result.output
+    written = read_euroc(out).calib.camera
+    want = simulate("euroc-like", 0, 1.0, lens=True).calib.camera
+    assert written.has_distortion
+    np.testing.assert_allclose([written.fx, written.fy, written.cx, written.cy],
+                               [want.fx, want.fy, want.cx, want.cy], rtol=1e-9)
+    np.testing.assert_allclose(written.distortion, want.distortion, rtol=1e-9)
