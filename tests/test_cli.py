@@ -397,3 +397,21 @@ def test_data_make_writes_a_sequence_with_a_drawn_lens(tmp_path):
     np.testing.assert_allclose([written.fx, written.fy, written.cx, written.cy],
                                [want.fx, want.fy, want.cx, want.cy], rtol=1e-9)
     np.testing.assert_allclose(written.distortion, want.distortion, rtol=1e-9)
+
+
+def test_data_make_texture_draws_the_room_surfaces(tmp_path):
+    from vio_bench.datasets.euroc import read_euroc
+
+    outs = []
+    for flags in ((), ("--texture",)):
+        out = tmp_path / ("seq" + "".join(flags))
+        result = invoke("data", "make", "synthetic", *flags, "--duration", "1", "--out",
+                        str(out))
+        assert result.exit_code == 0, result.output
+        outs.append(read_euroc(out))
+    plain, drawn = outs
+    assert not np.array_equal(drawn.camera.frame(0), plain.camera.frame(0))
+    np.testing.assert_allclose(drawn.groundtruth.trajectory.p, plain.groundtruth.trajectory.p)
+    result = invoke("data", "make", "synthetic", "--preset", "kitti-like", "--texture",
+                    "--duration", "1", "--out", str(tmp_path / "street"))
+    assert result.exit_code != 0 and "texture" in result.output

@@ -68,6 +68,7 @@ CASES = {
         "euroc-like train-5 appearance, mems IMU": _sim("euroc-like", ("train", 5),
                                                        appearance=True, imu="mems"),
         "euroc-like val-2 lens": _sim("euroc-like", ("val", 2), lens=True),
+        "euroc-like val-3 texture": _sim("euroc-like", ("val", 3), texture=True),
     },
     "semireal": {
         "V1_01_easy scale 0.25": _spec("semireal:DATA/euroc/V1_01_easy?scale=0.25/V1_01_easy",

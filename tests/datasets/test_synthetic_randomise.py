@@ -145,3 +145,30 @@ def test_every_lens_draw_maps_the_image_one_to_one(preset):
             x, y = undistort(np.array(xd), np.array(yd), cam.distortion)
             r2 = float(x * x + y * y)
             assert 1 + 3 * k1 * r2 + 5 * k2 * r2 * r2 > 0.1, (seed, cam)
+
+
+def test_drawn_textures_change_the_surfaces_not_the_room_or_the_motion():
+    from vio_bench.datasets.synthetic.frames import preset_world
+    from vio_bench.datasets.synthetic.textures import FAMILIES, generate
+
+    plain = simulate("euroc-like", SEED, 1.0)
+    drawn = simulate("euroc-like", SEED, 1.0, texture=True)
+    assert drawn.id == plain.id + ",texture=1"
+    np.testing.assert_array_equal(drawn.imu.gyro, plain.imu.gyro)
+    np.testing.assert_array_equal(drawn.camera.t_ns, plain.camera.t_ns)
+    a, b = drawn.camera.frame(5), plain.camera.frame(5)
+    assert np.abs(a.astype(float) - b).mean() > 5.0
+    w0, w1 = preset_world("euroc-like", SEED), preset_world("euroc-like", SEED, True)
+    np.testing.assert_array_equal(w1.origin, w0.origin)  # the same room
+    families = [dict(s.params)["family"] for s in w1.texture_specs]
+    assert set(families) <= set(FAMILIES) and len(set(families)) > 1
+    for spec in w1.texture_specs[:6]:  # every family makes a textured surface
+        img = generate(spec).levels[0]
+        assert img.dtype == np.uint8 and img.std() > 5.0
+    again = simulate("euroc-like", SEED, 1.0, texture=True)
+    np.testing.assert_array_equal(again.camera.frame(5), a)
+    with pytest.raises(ConfigError, match="texture"):
+        simulate("kitti-like", SEED, 1.0, texture=True)
+    with pytest.raises(ConfigError, match="texture"):
+        open_dataset("euroc-like,texture=maybe")
+    assert open_dataset("euroc-like,texture=1").options.texture

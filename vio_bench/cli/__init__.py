@@ -548,6 +548,9 @@ def data_make(
     lens: Annotated[bool, typer.Option(
         help="The camera's focal length, principal point and distortion drawn for the "
         "sequence (and written to its calibration).")] = False,
+    texture: Annotated[bool, typer.Option(
+        help="euroc-like only: the room's texture families, scale and contrast drawn for "
+        "the sequence.")] = False,
     overwrite: Annotated[bool, typer.Option(help="Write into an existing folder.")] = False,
 ) -> None:
     """Simulate a sequence and write it in the EuRoC ASL layout."""
@@ -558,7 +561,7 @@ def data_make(
         if duration is None:
             duration = get_preset(preset.value).splits["test"].duration_s
         path = write_euroc(simulate(preset.value, seed=seed, duration_s=duration,
-                                    traffic=traffic, appearance=appearance, imu=imu, lens=lens),
+                                    traffic=traffic, appearance=appearance, imu=imu, lens=lens, texture=texture),
                            out, overwrite=overwrite)
     typer.echo(f"wrote {path}")
 

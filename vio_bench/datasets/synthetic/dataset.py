@@ -7,7 +7,8 @@ split's, 60 s), ``resolution`` (``WxH``), ``image_noise`` (pixel noise std, grey
 ``distortion`` (0/1), ``imu_noise`` (0/1), ``traffic`` (0/1; ``kitti-like`` only: the same
 route driven with stops and slow stretches, see :func:`~.motion.traffic_rate`),
 ``appearance`` (0/1: the camera's photometry drawn per sequence), ``lens`` (0/1: its
-intrinsics and distortion drawn per sequence) and ``imu`` (``preset`` or ``mems``: the IMU's
+intrinsics and distortion drawn per sequence), ``texture`` (0/1, rooms only: the surfaces'
+texture families, scale and contrast drawn per sequence) and ``imu`` (``preset`` or ``mems``: the IMU's
 noise and biases drawn per sequence), see :mod:`~.randomise`.
 
 Sequence names: ``<split>-<k>`` (``train-0`` ... ``train-47``, ``val-0`` ... ``val-3``,
@@ -44,6 +45,7 @@ class SimOptions:
     appearance: bool = False
     imu: str = "preset"
     lens: bool = False
+    texture: bool = False
 
 
 def _bool(key: str, value: str) -> bool:
@@ -96,6 +98,8 @@ def parse_arg(arg: str | None) -> tuple[str, str, SimOptions]:
                 kw["appearance"] = _bool(key, value)
             elif key == "lens":
                 kw["lens"] = _bool(key, value)
+            elif key == "texture":
+                kw["texture"] = _bool(key, value)
             elif key == "imu":
                 from vio_bench.datasets.synthetic.randomise import check_grade
 
@@ -103,7 +107,7 @@ def parse_arg(arg: str | None) -> tuple[str, str, SimOptions]:
             else:
                 raise ConfigError(
                     f"unknown synthetic dataset option '{key}' in '{arg}'; known: duration, "
-                    "resolution, image_noise, distortion, imu_noise, traffic, appearance, lens, imu"
+                    "resolution, image_noise, distortion, imu_noise, traffic, appearance, lens, texture, imu"
                 )
         except ValueError:
             raise ConfigError(
@@ -172,7 +176,7 @@ class SyntheticDataset:
         return simulate(
             preset, seed, duration, imu_noise=o.imu_noise, resolution=o.resolution,
             image_noise_std=o.image_noise_std, distortion=o.distortion, traffic=o.traffic,
-            appearance=o.appearance, imu=o.imu, lens=o.lens,
+            appearance=o.appearance, imu=o.imu, lens=o.lens, texture=o.texture,
         )
 
     def check_name(self, name: str) -> None:

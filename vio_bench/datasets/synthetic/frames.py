@@ -14,7 +14,7 @@ from vio_bench.core.trajectory import Trajectory
 from vio_bench.core.types import Calibration, CameraStream, PinholeCamera, Sequence
 from vio_bench.datasets.synthetic import frame_cache
 from vio_bench.datasets.synthetic.presets import get_preset
-from vio_bench.datasets.synthetic.randomise import Appearance
+from vio_bench.datasets.synthetic.randomise import Appearance, Textures
 from vio_bench.datasets.synthetic.render import Renderer
 from vio_bench.datasets.synthetic.room import build_room
 from vio_bench.datasets.synthetic.seeding import rng_for
@@ -23,12 +23,20 @@ from vio_bench.datasets.synthetic.world import World
 
 
 @functools.lru_cache(maxsize=8)
-def preset_world(preset: str, seed: int) -> World:
-    """The world of ``preset`` for ``seed`` (memoised per process; textures are built lazily)."""
+def preset_world(preset: str, seed: int, textures: bool = False) -> World:
+    """The world of ``preset`` for ``seed`` (memoised per process; textures are built lazily);
+    with ``textures``, its surfaces drawn for the seed (:class:`~.randomise.Textures`, rooms
+    only)."""
     p = get_preset(preset)
-    if p.world == "room":
-        return build_room(seed)
-    return build_street(seed, p.grid)
+    if p.world != "room":
+        if textures:
+            raise ConfigError(f"texture=1 draws a room's surfaces: not an option of {preset}")
+        return build_street(seed, p.grid)
+    world = build_room(seed)
+    if textures:
+        draw = Textures.draw(rng_for(p.name, seed, "texture"))
+        world = draw.retexture(world, (p.name, seed, "texture-family"))
+    return world
 
 
 class RenderedFrames:
@@ -38,7 +46,8 @@ class RenderedFrames:
     the renderer, the small frame memo and the mapped frame cache are not pickled.
 
     Args:
-        world: a :class:`World`, or ``(preset, seed)`` naming a preset's world.
+        world: a :class:`World`, or ``(preset, seed[, textures])`` naming a preset's world
+            (:func:`preset_world`).
         camera: output camera.
         T_W_C: ``(M, 4, 4)`` camera pose of each frame at its exposure time.
         image_noise_std: std of additive Gaussian pixel noise, grey levels (0: none).
@@ -52,7 +61,7 @@ class RenderedFrames:
 
     def __init__(
         self,
-        world: World | tuple[str, int],
+        world: World | tuple,
         camera: PinholeCamera,
         T_W_C: np.ndarray,
         image_noise_std: float = 0.0,

@@ -1,13 +1,14 @@
-"""Per-sequence randomisation of what the sensors record: the camera's photometry, its lens
-and the IMU's noise and biases (the ``appearance=1``, ``lens=1`` and ``imu=mems`` options of
-the synthetic dataset).
+"""Per-sequence randomisation of what the sensors record and of the surfaces they see: the
+camera's photometry, its lens, the room's textures and the IMU's noise and biases (the
+``appearance=1``, ``lens=1``, ``texture=1`` and ``imu=mems`` options of the synthetic
+dataset).
 
 Each sequence draws its own values once, from its own seeded stream, so a sequence is the same
 on every machine and two sequences differ. The ranges are in :data:`APPEARANCE_RANGES`,
-:data:`LENS_RANGES` and :data:`MEMS_RANGES` (docs/data.md has the table). The world, its
-textures, the trajectory and the resolution are not drawn: the same sequence with and without
-these options shows the same scene along the same path. A drawn lens is handed over in the
-calibration, as a calibrated real camera's is.
+:data:`LENS_RANGES`, :data:`TEXTURE_RANGES` and :data:`MEMS_RANGES` (docs/data.md has the
+table). The world's geometry, the trajectory and the resolution are not drawn: the same
+sequence with and without these options moves along the same path through the same room. A
+drawn lens is handed over in the calibration, as a calibrated real camera's is.
 """
 
 from __future__ import annotations
@@ -43,6 +44,15 @@ LENS_RANGES: dict[str, tuple[float, float, str]] = {
     "p1": (-1e-3, 1e-3, "uniform"),  # tangential distortion
     "p2": (-1e-3, 1e-3, "uniform"),
 }
+
+#: name -> (low, high, "uniform" | "log"): the texture draw of a sequence (``texture=1``);
+#: each surface also draws its family from :data:`~.textures.FAMILIES`.
+TEXTURE_RANGES: dict[str, tuple[float, float, str]] = {
+    "scale": (0.4, 2.5, "log"),  # times the sizes of the surfaces' shapes
+    "contrast": (0.5, 1.4, "log"),  # times the surfaces' contrast
+}
+#: The surface kinds whose family, scale and contrast ``texture=1`` draws (the room's).
+RETEXTURED_KINDS = ("wall", "floor", "ceiling", "object")
 
 #: The ``imu`` option's values: the preset's IMU, or one drawn per sequence (:class:`MemsImu`).
 IMU_GRADES = ("preset", "mems")
@@ -152,6 +162,34 @@ class Lens(_Drawn):
             base.cx + self.cx_shift * base.width, base.cy + self.cy_shift * base.height,
             (self.k1, -self.k1 * self.k2_ratio, self.p1, self.p2),
         )
+
+
+@dataclass(frozen=True)
+class Textures(_Drawn):
+    """One sequence's surfaces (see :data:`TEXTURE_RANGES`)."""
+
+    RANGES: ClassVar = TEXTURE_RANGES
+
+    scale: float
+    contrast: float
+
+    def retexture(self, world, words: tuple):
+        """``world`` with every room surface's recipe given a family (drawn per surface from
+        ``(*words, k)``), this draw's scale and contrast; the geometry is the same."""
+        from dataclasses import replace
+
+        from vio_bench.datasets.synthetic.seeding import rng_for
+        from vio_bench.datasets.synthetic.textures import FAMILIES
+
+        specs = []
+        for k, spec in enumerate(world.texture_specs):
+            if spec.kind in RETEXTURED_KINDS:
+                family = FAMILIES[int(rng_for(*words, k).integers(len(FAMILIES)))]
+                extra = (("family", family), ("scale", self.scale),
+                         ("contrast_factor", self.contrast))
+                spec = replace(spec, params=tuple(spec.params) + extra)
+            specs.append(spec)
+        return replace(world, texture_specs=tuple(specs))
 
 
 @dataclass(frozen=True)

@@ -124,7 +124,8 @@ def _generate(p: Preset, seed: int, duration_ns: int, truth: SensorTruth,
 
 def _suffix(preset: Preset, split: str, duration_s: float, truth: SensorTruth,
             imu_noise: bool, resolution: tuple[int, int], image_noise_std: float,
-            distortion: bool, traffic: bool, appearance: bool, imu: str, lens: bool) -> str:
+            distortion: bool, traffic: bool, appearance: bool, imu: str, lens: bool,
+            texture: bool) -> str:
     parts = []
     if duration_s != _default_duration(preset, split):
         parts.append(f"duration={duration_s:g}")
@@ -140,6 +141,8 @@ def _suffix(preset: Preset, split: str, duration_s: float, truth: SensorTruth,
         parts.append("appearance=1")
     if lens:
         parts.append("lens=1")
+    if texture:
+        parts.append("texture=1")
     if imu != "preset":
         parts.append(f"imu={imu}")
     if not imu_noise:
@@ -164,6 +167,7 @@ def simulate(
     appearance: bool = False,
     imu: str = "preset",
     lens: bool = False,
+    texture: bool = False,
 ) -> Sequence:
     """Simulate one sequence (cached on disk; frames are rendered when first asked for).
 
@@ -190,6 +194,9 @@ def simulate(
         lens: the camera's focal length, aspect, principal point and radial-tangential
             distortion drawn for the sequence (:class:`~.randomise.Lens`), rendered through
             and handed over in the calibration; not with ``distortion``, which it replaces.
+        texture: a room's preset only: each surface's texture family, and the shapes' scale
+            and contrast of all, drawn for the sequence (:class:`~.randomise.Textures`); the
+            room's geometry and the path stay the same.
 
     Returns:
         the sequence, id ``"synthetic/<preset>/<name>[,<non-default options>]"``.
@@ -208,7 +215,9 @@ def simulate(
     if not isinstance(truth, SensorTruth):
         raise ConfigError("truth must be a SensorTruth")
     _refuse_traffic(p, traffic)
-    traffic, appearance, lens = bool(traffic), bool(appearance), bool(lens)
+    traffic, appearance, lens, texture = bool(traffic), bool(appearance), bool(lens), bool(texture)
+    if texture and p.world != "room":
+        raise ConfigError(f"texture=1 draws a room's surfaces: not an option of {p.name}")
     if lens and distortion:
         raise ConfigError("lens=1 draws the distortion of each sequence; leave distortion off")
     grade = check_grade(imu)  # the name imu is the recorded series below
@@ -240,9 +249,11 @@ def simulate(
         params["appearance"] = True
     if lens:  # the frames differ (the frame cache follows the key)
         params["lens"] = True
+    if texture:
+        params["texture"] = True
     if mems is not None:
         params["imu"] = grade
-    if appearance or lens or mems is not None:  # their draws and photometry: in neither fingerprint
+    if appearance or lens or texture or mems is not None:  # their draws and photometry: in neither fingerprint
         params["randomise_code"] = cache.source_fingerprint("randomise")
     key = cache.cache_key(params)
     arrays = cache.load(key, params)
@@ -252,14 +263,15 @@ def simulate(
     split, name = sequence_name(p, seed)
     seq_id = f"synthetic/{p.name}/{name}" + _suffix(
         p, split, duration_s, truth, imu_noise, res, image_noise_std, distortion, traffic,
-        appearance, grade, lens
+        appearance, grade, lens, texture
     )
     imu = ImuSeries(arrays["imu_t_ns"], arrays["gyro"], arrays["accel"])
     gt = GroundTruth(
         Trajectory(arrays["imu_t_ns"], arrays["gt_p"], arrays["gt_q_xyzw"]),
         arrays["gt_v"], arrays["gt_bg"], arrays["gt_ba"],
     )
-    frames = RenderedFrames((p.name, seed), calib.camera, arrays["cam_T_W_C"],
+    world = (p.name, seed, True) if texture else (p.name, seed)
+    frames = RenderedFrames(world, calib.camera, arrays["cam_T_W_C"],
                             image_noise_std, (p.name, seed), frame_cache.path_for(key), look)
     camera = CameraStream(arrays["cam_t_ns"], frames, calib.camera.width, calib.camera.height)
     meta: dict[str, Any] = {
@@ -283,6 +295,8 @@ def simulate(
         meta["appearance"] = look.to_dict()
     if lens:
         meta["lens"] = drawn.to_dict()
+    if texture:
+        meta["texture"] = True
     if mems is not None:
         meta["imu_grade"] = {"grade": grade, **mems.to_dict()}
     if p.world == "street":  # a car: its driving frame's x axis is forward

@@ -381,6 +381,62 @@ class TextureSpec:
     wrap: bool = False
 
 
+#: Surface families of ``TextureSpec`` param ``family`` (the synthetic ``texture=1`` option):
+#: dead leaves (the default), smooth multi-scale noise (plaster, concrete), and tiles or bricks
+#: with grout lines (repetitive, as tiled floors and brick walls are).
+FAMILIES = ("leaves", "noise", "tiles")
+
+
+def noise_texture(rng: np.random.Generator, shape: tuple[int, int], texel_m: float, *,
+                  contrast: float = 1.0, mean: float = 128.0,
+                  leaves_m: tuple[float, float] = (0.012, 0.6)) -> np.ndarray:
+    """Plaster-like surface: multi-scale noise over ``leaves_m`` and fine grain, no edges."""
+    coarse = max(leaves_m[1] / texel_m, 8.0)
+    body = fractal_noise(rng, shape, finest=max(1.0, leaves_m[0] / texel_m), coarsest=coarse)
+    grain = fractal_noise(rng, shape, finest=1.0, coarsest=4.0)
+    return to_uint8(mean + body * 40.0 * contrast + grain * 6.0 * contrast)
+
+
+def tile_texture(rng: np.random.Generator, shape: tuple[int, int], texel_m: float, *,
+                 contrast: float = 1.0, mean: float = 128.0,
+                 leaves_m: tuple[float, float] = (0.012, 0.6)) -> np.ndarray:
+    """Tiles or bricks: a grid of cells (each row shifted half a cell for bricks) with its own
+    grey level each, dark grout lines between them, shading and grain."""
+    h, w = shape
+    size_m = float(np.clip(rng.uniform(0.15, 0.5) * leaves_m[1], 0.04, 1.5))
+    th = max(4, int(round(size_m / texel_m)))
+    tw = th * (2 if rng.random() < 0.5 else 1)
+    shift = tw // 2 if tw > th else 0
+    rows = np.arange(h)[:, None] // th
+    cols = (np.arange(w)[None, :] + (rows % 2) * shift) // tw
+    grey = rng.normal(mean, 30.0 * contrast, (int(rows.max()) + 2, int(cols.max()) + 2))
+    img = grey[rows, cols].astype(np.float32)
+    grout = max(1, int(round(0.008 / texel_m)))
+    on_grout = ((np.arange(h)[:, None] % th) < grout) | (
+        ((np.arange(w)[None, :] + (rows % 2) * shift) % tw) < grout)
+    img = np.where(on_grout, mean - 60.0 * contrast, img)
+    shade = fractal_noise(rng, shape, finest=0.25 / texel_m, coarsest=max(1.0 / texel_m, 8.0))
+    grain = fractal_noise(rng, shape, finest=1.0, coarsest=4.0)
+    return to_uint8(img + shade * 15.0 * contrast + grain * 5.0 * contrast)
+
+
+def _surface(rng: np.random.Generator, shape: tuple[int, int], texel_m: float, p: dict, *,
+             contrast: float, mean: float, leaves_m: tuple[float, float]) -> np.ndarray:
+    """The surface of ``p``'s ``family`` (default dead leaves), its shapes' sizes times
+    ``p["scale"]`` and its contrast times ``p["contrast_factor"]`` (both default 1)."""
+    family = p.get("family", "leaves")
+    scale = float(p.get("scale", 1.0))
+    kw = dict(contrast=contrast * float(p.get("contrast_factor", 1.0)), mean=mean,
+              leaves_m=(leaves_m[0] * scale, leaves_m[1] * scale))
+    if family == "leaves":
+        return surface_texture(rng, shape, texel_m, **kw)
+    if family == "noise":
+        return noise_texture(rng, shape, texel_m, **kw)
+    if family == "tiles":
+        return tile_texture(rng, shape, texel_m, **kw)
+    raise ValueError(f"unknown texture family '{family}'; known: {', '.join(FAMILIES)}")
+
+
 def generate(spec: TextureSpec) -> Texture:
     """Build the texture (with its mip pyramid) that ``spec`` describes."""
     from vio_bench.datasets.synthetic.seeding import rng_for
@@ -390,24 +446,24 @@ def generate(spec: TextureSpec) -> Texture:
     shape = (spec.rows, spec.cols)
     ts = spec.texel_m
     if spec.kind == "wall":
-        img = surface_texture(rng, shape, ts, contrast=p.get("contrast", 1.0),
-                              mean=p.get("mean", 128.0))
+        img = _surface(rng, shape, ts, p, contrast=p.get("contrast", 1.0),
+                       mean=p.get("mean", 128.0), leaves_m=(0.012, 0.6))
         add_posters(rng, img, ts, int(p.get("posters", 4)))
     elif spec.kind == "floor":
-        img = surface_texture(rng, shape, ts, contrast=p.get("contrast", 0.8),
-                              mean=p.get("mean", 105.0), leaves_m=(0.015, 0.9))
+        img = _surface(rng, shape, ts, p, contrast=p.get("contrast", 0.8),
+                       mean=p.get("mean", 105.0), leaves_m=(0.015, 0.9))
         add_posters(rng, img, ts, int(p.get("mats", 3)), size_m=(0.5, 1.6))
     elif spec.kind == "ceiling":
-        img = surface_texture(rng, shape, ts, contrast=0.6, mean=p.get("mean", 95.0),
-                              leaves_m=(0.02, 0.5))
+        img = _surface(rng, shape, ts, p, contrast=0.6, mean=p.get("mean", 95.0),
+                       leaves_m=(0.02, 0.5))
         for _ in range(int(p.get("lamps", 6))):
             lw, lh = int(rng.uniform(0.3, 1.2) / ts), int(rng.uniform(0.2, 0.6) / ts)
             x0 = int(rng.integers(0, max(1, spec.cols - lw)))
             y0 = int(rng.integers(0, max(1, spec.rows - lh)))
             img[y0 : y0 + lh, x0 : x0 + lw] = 240
     elif spec.kind == "object":
-        img = surface_texture(rng, shape, ts, contrast=p.get("contrast", 1.0),
-                              mean=p.get("mean", 128.0), leaves_m=(0.01, 0.3))
+        img = _surface(rng, shape, ts, p, contrast=p.get("contrast", 1.0),
+                       mean=p.get("mean", 128.0), leaves_m=(0.01, 0.3))
         if p.get("posters", 0):
             add_posters(rng, img, ts, int(p["posters"]), size_m=(0.15, 0.5))
     elif spec.kind == "facade":
