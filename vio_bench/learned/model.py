@@ -377,10 +377,11 @@ class VINet(nn.Module):
                                                 imu_delta[:, t])
             if cfg.far_gap:
                 xi = self._far_correction(xi, far_feats[:, t], far_poses[t], pose)
-                far_poses.append(self.composition(pose, xi))
             pose = self.composition(pose, xi)
             xis.append(xi)
             poses.append(pose)
+            if cfg.far_gap:
+                far_poses.append(pose)
         if cfg.far_gap:
             new_far = FarState(new_far[0], new_far[1],
                                torch.stack(far_poses[-cfg.far_gap:-1], 1), new_far[2])
