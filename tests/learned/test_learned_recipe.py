@@ -25,7 +25,9 @@ from vio_bench.learned.stage import LATER_FIELDS
 CURVES = Path(__file__).resolve().parents[2] / "benchmarks" / "training-curves" / "shipped"
 SHIPPED = {"vinet": "vinet", "vinet-aug": "vinet-aug", "vnet": "vnet",  # recipe -> checkpoint
            "vinet-kitti": "vinet-kitti", "vnet-kitti": "vnet-kitti"}
-STREETS = {"vinet-kitti": "vinet", "vnet-kitti": "vnet"}  # a street recipe -> the room model
+# a street recipe -> the room model it starts from (vinet-stage11: vinet's stage 11, the vinet
+# shipped when the street models were trained)
+STREETS = {"vinet-kitti": "vinet-stage11", "vnet-kitti": "vnet"}
 
 
 def test_every_shipped_checkpoint_has_a_recipe_and_every_recipe_parses():
@@ -38,6 +40,19 @@ def test_every_shipped_checkpoint_has_a_recipe_and_every_recipe_parses():
             assert rec.stages[0].dataset == "synthetic:kitti-like"
         else:
             assert [s.kind for s in rec.stages[:1]] == ["flow"]
+
+
+def test_vinet_stage11_is_the_vinet_recipes_stage_11():
+    """The street recipes start from vinet-stage11.pt: it must be what vinet.toml's stage 11
+    makes (its card: that stage's length and training split; its hash: the file's)."""
+    from vio_bench.learned.checkpoint import file_sha256
+
+    card = json.loads((CHECKPOINT_DIR / "vinet-stage11.json").read_text())
+    stage = {s.name: s for s in read_recipe("vinet").stages}["stage11"]
+    assert file_sha256(CHECKPOINT_DIR / "vinet-stage11.pt") == card["weights_sha256"]
+    assert card["progress"]["step"] == stage.steps
+    assert len(card["data"]["train"]) == stage.train_sequences
+    assert card["model"]["kind"] == "vinet" and not card["model"].get("far_gap")
 
 
 def test_shared_stages_are_written_the_same_in_every_recipe():
@@ -91,7 +106,9 @@ KEPT = [("vinet", "stage1", "vinet-stage1", 1700), ("vinet", "stage2", "vinet-st
         ("vinet", "stage3", "vinet-stage3", 1136), ("vinet", "stage4", "vinet-stage4", 800),
         ("vinet", "stage5", "vinet-stage5", 888), ("vinet", "stage7", "vinet-stage7", 900),
         ("vinet", "stage9", "vinet-stage9", 900), ("vinet", "stage10", "vinet-stage10", 900),
-        ("vinet", "stage11", "vinet", 900), ("vinet-aug", "stage2-aug", "vinet-aug-stage2", 2000),
+        ("vinet", "stage11", "vinet-stage11", 900), ("vinet", "stage12", "vinet-stage12", 600),
+        ("vinet", "stage13", "vinet", 1200),
+        ("vinet-aug", "stage2-aug", "vinet-aug-stage2", 2000),
         ("vinet-aug", "stage3-aug", "vinet-aug", 2700), ("vnet", "vnet", "vnet", 500),
         ("vinet-kitti", "kitti", "vinet-kitti-stage1", 800),
         ("vinet-kitti", "kitti2", "vinet-kitti-stage2", 1200),
