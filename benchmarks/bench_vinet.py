@@ -4,7 +4,7 @@ peak memory; on CPU with a fixed thread count, and on a GPU when torch sees one.
 Usage::
 
     python benchmarks/bench_vinet.py [--presets small,paper] [--threads 2] [--frames 200]
-        [--train-steps 10] [--paper-train] [--estimator]
+        [--train-steps 10] [--paper-train] [--estimator] [--far-gaps 0,4]
 
 Inference is the estimator's path: one network step per frame pair (batch 1, state carried).
 Training is one joint (two-step RMSProp) update per window of ``--window`` pairs on
@@ -12,7 +12,8 @@ Training is one joint (two-step RMSProp) update per window of ``--window`` pairs
 needs ~10 GB on the CPU (0.53 G parameters, gradients and two RMSProp states), so it runs only
 with ``--paper-train`` (and always on a GPU). Every configuration runs in a fresh process, so
 peak RSS is its own. ``--estimator`` also times the ``vinet`` plugin end to end on a
-simulated sequence (rendering and resizing included). Prints a Markdown table.
+simulated sequence (rendering and resizing included). ``--far-gaps`` adds a ``vinet`` row for
+each far-frame gap (``far_gap``; 0 is the model without it). Prints a Markdown table.
 """
 
 from __future__ import annotations
@@ -38,6 +39,19 @@ def _inputs(cfg, B: int, T: int, device: str):
     return images, imu, imu_len, gyro
 
 
+def _camera(cfg, B: int, device: str):
+    """A pinhole at the model input size, the camera along the IMU axes (``far_gap``)."""
+    import numpy as np
+    import torch
+
+    from vio_bench.learned.far_frame import camera_matrices
+
+    H, W = cfg.input_hw
+    K = np.array([[0.6 * W, 0, (W - 1) / 2], [0, 0.6 * W, (H - 1) / 2], [0, 0, 1]])
+    cam = torch.from_numpy(camera_matrices(K, np.eye(3))).to(device)
+    return cam[None].expand(B, 2, 3, 3)
+
+
 def _sync(device: str) -> None:
     import torch
 
@@ -46,7 +60,7 @@ def _sync(device: str) -> None:
 
 
 def _job(preset: str, kind: str, device: str, threads: int, frames: int, train_steps: int,
-         batch: int, window: int, queue) -> None:
+         batch: int, window: int, far_gap: int, queue) -> None:
     import torch
 
     from vio_bench.learned import geometry as lie
@@ -56,22 +70,24 @@ def _job(preset: str, kind: str, device: str, threads: int, frames: int, train_s
 
     torch.set_num_threads(threads)
     torch.manual_seed(0)
-    row = {"preset": preset, "kind": kind, "device": device, "threads": threads}
-    cfg = preset_config(preset, kind)
+    row = {"preset": preset, "kind": kind + (f", far_gap={far_gap}" if far_gap else ""),
+           "device": device, "threads": threads}
+    cfg = preset_config(preset, kind, **({"far_gap": far_gap} if far_gap else {}))
     model = VINet(cfg).to(device).eval()
     row["params_M"] = sum(p.numel() for p in model.parameters()) / 1e6
     row["input"] = f"{cfg.input_hw[0]}x{cfg.input_hw[1]}"
     images, imu, imu_len, gyro = _inputs(cfg, 1, frames, device)
+    cam = _camera(cfg, 1, device) if far_gap else None
     with torch.no_grad():
         state = None
         for t in range(min(3, frames)):  # warm-up
             _, state = model(images[:, t:t + 2], imu[:, t:t + 1], imu_len[:, t:t + 1],
-                             gyro[:, t:t + 1], state=state)
+                             gyro[:, t:t + 1], state=state, camera=cam)
         _sync(device)
         tic = time.perf_counter()
         for t in range(frames):
             _, state = model(images[:, t:t + 2], imu[:, t:t + 1], imu_len[:, t:t + 1],
-                             gyro[:, t:t + 1], state=state)
+                             gyro[:, t:t + 1], state=state, camera=cam)
         _sync(device)
         row["infer_fps"] = frames / (time.perf_counter() - tic)
     if train_steps > 0:
@@ -79,13 +95,14 @@ def _job(preset: str, kind: str, device: str, threads: int, frames: int, train_s
         up = Updater(model, "joint", JointSchedule(1e-4))
         w = LossWeights()
         imgs, im, n, g = _inputs(cfg, batch, window, device)
+        cams = _camera(cfg, batch, device) if far_gap else None
         xi_gt = torch.randn(batch, window, 6, device=device) * 0.05
         T_gt = lie.se3_exp(xi_gt.double())
         state = model.initial_state(batch, device)
         times = []
         for _ in range(train_steps + 1):
             tic = time.perf_counter()
-            pred, new = model(imgs, im, n, g, state=state.detach())
+            pred, new = model(imgs, im, n, g, state=state.detach(), camera=cams)
             up.step(pose_loss(pred.poses, T_gt, w), f2f_loss(pred.xi, xi_gt, w), 0.5)
             _sync(device)
             times.append(time.perf_counter() - tic)
@@ -153,6 +170,8 @@ def main() -> None:
     ap.add_argument("--paper-train", action="store_true")
     ap.add_argument("--estimator", action="store_true")
     ap.add_argument("--duration", type=float, default=10.0, help="estimator sequence, s")
+    ap.add_argument("--far-gaps", default="0",
+                    help="comma-separated far_gap values of each vinet row (0: off)")
     args = ap.parse_args()
     import torch
 
@@ -171,8 +190,10 @@ def main() -> None:
                         steps = 0
                     elif device == "cpu":
                         steps = min(steps, 2)
-                rows.append(_run(_job, preset, kind, device, args.threads, frames, steps,
-                                 batch, window))
+                gaps = [int(g) for g in args.far_gaps.split(",")] if kind == "vinet" else [0]
+                for gap in gaps:
+                    rows.append(_run(_job, preset, kind, device, args.threads, frames, steps,
+                                     batch, window, gap))
     if args.estimator:
         rows.append(_run(_estimator_job, args.threads, args.duration))
     cols = ["preset", "kind", "device", "threads", "input", "params_M", "infer_fps",
