@@ -561,8 +561,8 @@ def data_make(
         if duration is None:
             duration = get_preset(preset.value).splits["test"].duration_s
         path = write_euroc(simulate(preset.value, seed=seed, duration_s=duration,
-                                    traffic=traffic, appearance=appearance, imu=imu, lens=lens, texture=texture),
-                           out, overwrite=overwrite)
+                                    traffic=traffic, appearance=appearance, imu=imu, lens=lens,
+                                    texture=texture), out, overwrite=overwrite)
     typer.echo(f"wrote {path}")
 
 

@@ -8,8 +8,8 @@ split's, 60 s), ``resolution`` (``WxH``), ``image_noise`` (pixel noise std, grey
 route driven with stops and slow stretches, see :func:`~.motion.traffic_rate`),
 ``appearance`` (0/1: the camera's photometry drawn per sequence), ``lens`` (0/1: its
 intrinsics and distortion drawn per sequence), ``texture`` (0/1, rooms only: the surfaces'
-texture families, scale and contrast drawn per sequence) and ``imu`` (``preset`` or ``mems``: the IMU's
-noise and biases drawn per sequence), see :mod:`~.randomise`.
+texture families, scale and contrast drawn per sequence) and ``imu`` (``preset`` or ``mems``:
+the IMU's noise and biases drawn per sequence), see :mod:`~.randomise`.
 
 Sequence names: ``<split>-<k>`` (``train-0`` ... ``train-47``, ``val-0`` ... ``val-3``,
 ``test-0``, ``test-1``; any ``k`` loads, only the first ``count`` are listed) or ``seed-<N>``
@@ -107,7 +107,8 @@ def parse_arg(arg: str | None) -> tuple[str, str, SimOptions]:
             else:
                 raise ConfigError(
                     f"unknown synthetic dataset option '{key}' in '{arg}'; known: duration, "
-                    "resolution, image_noise, distortion, imu_noise, traffic, appearance, lens, texture, imu"
+                    "resolution, image_noise, distortion, imu_noise, traffic, appearance, lens, "
+                    "texture, imu"
                 )
         except ValueError:
             raise ConfigError(

@@ -253,7 +253,8 @@ def simulate(
         params["texture"] = True
     if mems is not None:
         params["imu"] = grade
-    if appearance or lens or texture or mems is not None:  # their draws and photometry: in neither fingerprint
+    # the draws and the photometry are in neither fingerprint: the randomisation's source
+    if appearance or lens or texture or mems is not None:
         params["randomise_code"] = cache.source_fingerprint("randomise")
     key = cache.cache_key(params)
     arrays = cache.load(key, params)
