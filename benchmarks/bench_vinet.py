@@ -13,7 +13,8 @@ needs ~10 GB on the CPU (0.53 G parameters, gradients and two RMSProp states), s
 with ``--paper-train`` (and always on a GPU). Every configuration runs in a fresh process, so
 peak RSS is its own. ``--estimator`` also times the ``vinet`` plugin end to end on a
 simulated sequence (rendering and resizing included). ``--far-gaps`` adds a ``vinet`` row for
-each far-frame gap (``far_gap``; 0 is the model without it). Prints a Markdown table.
+each far-frame gap (``far_gap``; 0 is the model without it) of a preset with the gyro prior
+(not ``paper``). Prints a Markdown table.
 """
 
 from __future__ import annotations
@@ -175,6 +176,8 @@ def main() -> None:
     args = ap.parse_args()
     import torch
 
+    from vio_bench.learned.config import preset_config
+
     devices = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
     rows = []
     for device in devices:
@@ -190,7 +193,9 @@ def main() -> None:
                         steps = 0
                     elif device == "cpu":
                         steps = min(steps, 2)
-                gaps = [int(g) for g in args.far_gaps.split(",")] if kind == "vinet" else [0]
+                gaps = [0]
+                if kind == "vinet" and preset_config(preset, kind).gyro_residual:
+                    gaps = [int(g) for g in args.far_gaps.split(",")]  # needs the gyro prior
                 for gap in gaps:
                     rows.append(_run(_job, preset, kind, device, args.threads, frames, steps,
                                      batch, window, gap))

@@ -12,6 +12,7 @@ from vio_bench.datasets.synthetic.randomise import (
     APPEARANCE_RANGES,
     LENS_RANGES,
     MEMS_RANGES,
+    TEXTURE_RANGES,
     Appearance,
     Lens,
     MemsImu,
@@ -165,6 +166,10 @@ def test_drawn_textures_change_the_surfaces_not_the_room_or_the_motion():
     for spec in w1.texture_specs[:6]:  # every family makes a textured surface
         img = generate(spec).levels[0]
         assert img.dtype == np.uint8 and img.std() > 5.0
+    for name, (lo, hi, _) in TEXTURE_RANGES.items():
+        assert lo <= drawn.meta["texture"][name] <= hi
+        assert dict(w1.texture_specs[0].params)[
+            "contrast_factor" if name == "contrast" else name] == drawn.meta["texture"][name]
     again = simulate("euroc-like", SEED, 1.0, texture=True)
     np.testing.assert_array_equal(again.camera.frame(5), a)
     with pytest.raises(ConfigError, match="texture"):

@@ -148,11 +148,31 @@ def test_far_model_starts_from_a_checkpoint_without_it_unchanged(tmp_path):
         load_whole(VINet(preset_config("tiny", "vinet", far_gap=4)), str(with_far))
 
 
+def test_a_far_model_with_another_head_scale_starts_computing_the_same(tmp_path):
+    from vio_bench.learned.checkpoint import save_checkpoint
+    from vio_bench.learned.weight_init import load_whole
+
+    src = _far_model(3)
+    with torch.no_grad():
+        torch.nn.init.normal_(src.far_head[2].bias, std=0.5)
+    path = save_checkpoint(src, tmp_path / "far.pt", {"name": "far"})
+    m = VINet(preset_config("tiny", "vinet", far_gap=3, head_scale=(0.1, 1.0))).eval()
+    load_whole(m, str(path))
+    images, imu, imu_len, gyro, cam = _inputs(m.cfg, T=6)
+    with torch.no_grad():
+        a, _ = src(images, imu, imu_len, gyro, camera=cam)
+        b, _ = m(images, imu, imu_len, gyro, camera=cam)
+    torch.testing.assert_close(b.xi, a.xi, atol=1e-5, rtol=1e-4)
+    assert not torch.allclose(m.far_head[2].weight, src.far_head[2].weight)
+
+
 def test_far_gap_config_validation():
     with pytest.raises(ConfigError, match="far_gap"):
         preset_config("tiny", "vinet", far_gap=1)
     with pytest.raises(ConfigError, match="far_gap"):
         preset_config("tiny", "vnet", far_gap=3)
+    with pytest.raises(ConfigError, match="imu_translation"):
+        preset_config("tiny", "vinet", far_gap=3, imu_translation=True)
     with pytest.raises(ConfigError, match="far_hidden"):
         preset_config("tiny", "vinet", far_gap=3, far_hidden=0)
     cfg = preset_config("tiny", "vinet", far_gap=3)

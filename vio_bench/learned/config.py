@@ -191,6 +191,9 @@ class ModelConfig:
                 self.far_gap < 0 or self.far_gap == 1:
             raise ConfigError(f"far_gap must be 0 (off) or an integer >= 2, got "
                               f"{self.far_gap!r}")
+        if self.far_gap and self.imu_translation:
+            raise ConfigError("far_gap and imu_translation together: the carried velocity would "
+                              "not see the far frame's correction; use one of them")
         if self.far_gap and not self.gyro_residual:
             raise ConfigError("far_gap needs gyro_residual (the far frame is derotated by "
                               "the gyro; kind 'vinet')")

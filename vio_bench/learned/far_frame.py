@@ -10,7 +10,9 @@ distortion is not modelled (a pinhole warp).
 
 The state carries the last ``N - 1`` frames, gyro rotations and composed poses, so a run frame
 by frame gives the same outputs as one long window. A lane that starts (or restarts) uses its
-first frame as the far frame until it has ``N`` frames behind it.
+first frame as the far frame until it has ``N`` frames behind it. Training with a calibration
+augmentation drawn per window (``augment_every = "window"``) carries the history across
+draws, so a far pair may mix two draws; the default, one draw per sequence pass, does not.
 """
 
 from __future__ import annotations

@@ -66,7 +66,8 @@ class VINetState:
 
     def reset(self, mask: torch.Tensor, velocity: torch.Tensor | None = None,
               gravity: torch.Tensor | None = None) -> VINetState:
-        """Zero LSTM states and identity pose for the lanes where ``mask`` ``(B,)`` is true.
+        """Zero LSTM states and identity pose for the lanes where ``mask`` ``(B,)`` is true;
+        their far-frame history (``far_gap``) is marked unset.
 
         With ``imu_translation`` those lanes start from ``velocity`` and ``gravity``
         ``(B, 3)`` (body frame at the new start), which must then be given.

@@ -24,8 +24,9 @@ ADDED_HEADS = {"gyro_align": "align_head.", "align_gain": "align_head.",
                "far_gap": "far_head.", "far_hidden": "far_head."}
 #: Normalisation constants a model may change when it starts from a checkpoint: the weights
 #: they act through are rescaled so that the model computes the same function at the start
-#: (``head_scale``: the se(3) head's rows; ``pose_scale_m``: the core LSTM's input weights of
-#: the fed-back translation). A model for streets takes metres, not centimetres, per frame.
+#: (``head_scale``: the se(3) head's rows and the far head's displacement input and output;
+#: ``pose_scale_m``: the core LSTM's input weights of the fed-back translation). A model for
+#: streets takes metres, not centimetres, per frame.
 RESCALED_FIELDS = ("head_scale", "pose_scale_m")
 
 
@@ -110,6 +111,16 @@ def rescaled_state(state: dict, source_cfg, model) -> dict:
         f = (old / new).to(state["head.weight"].dtype)
         state["head.weight"] = state["head.weight"] * f[:, None]
         state["head.bias"] = state["head.bias"] * f
+    if cfg.far_gap and "far_head.0.weight" in state and \
+            source_cfg.head_scale[1] != cfg.head_scale[1]:
+        # the far head reads its own displacement input and writes its output in units of
+        # far_gap * head_scale[1]: its last input columns and its output layer follow it
+        f = cfg.head_scale[1] / source_cfg.head_scale[1]
+        w = state["far_head.0.weight"].clone()
+        w[:, -3:] *= f
+        state["far_head.0.weight"] = w
+        state["far_head.2.weight"] = state["far_head.2.weight"] / f
+        state["far_head.2.bias"] = state["far_head.2.bias"] / f
     if model.feedback_dim and source_cfg.pose_scale_m != cfg.pose_scale_m:
         # the fed-back pose is the last input of the first core layer: translation, q_xyzw
         w = state["core_lstm.weight_ih_l0"].clone()

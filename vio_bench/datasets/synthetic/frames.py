@@ -34,8 +34,7 @@ def preset_world(preset: str, seed: int, textures: bool = False) -> World:
         return build_street(seed, p.grid)
     world = build_room(seed)
     if textures:
-        draw = Textures.draw(rng_for(p.name, seed, "texture"))
-        world = draw.retexture(world, (p.name, seed, "texture-family"))
+        world = Textures.of(p.name, seed).retexture(world, (p.name, seed, "texture-family"))
     return world
 
 

@@ -173,6 +173,13 @@ class Textures(_Drawn):
     scale: float
     contrast: float
 
+    @classmethod
+    def of(cls, preset: str, seed: int) -> Textures:
+        """The draw of sequence ``seed`` of ``preset`` (its own seeded stream)."""
+        from vio_bench.datasets.synthetic.seeding import rng_for
+
+        return cls.draw(rng_for(preset, seed, "texture"))
+
     def retexture(self, world, words: tuple):
         """``world`` with every room surface's recipe given a family (drawn per surface from
         ``(*words, k)``), this draw's scale and contrast; the geometry is the same."""

@@ -36,7 +36,13 @@ from vio_bench.datasets.synthetic.frames import RenderedFrames, frames_of, prese
 from vio_bench.datasets.synthetic.imu import SensorTruth, ideal_imu, imu_errors, measure
 from vio_bench.datasets.synthetic.motion import car_trajectory, mav_trajectory, traffic_rate
 from vio_bench.datasets.synthetic.presets import Preset, get_preset, split_of_seed
-from vio_bench.datasets.synthetic.randomise import Appearance, Lens, MemsImu, check_grade
+from vio_bench.datasets.synthetic.randomise import (
+    Appearance,
+    Lens,
+    MemsImu,
+    Textures,
+    check_grade,
+)
 from vio_bench.datasets.synthetic.seeding import rng_for
 from vio_bench.datasets.synthetic.trajectory import SplineTrajectory, WarpedTrajectory
 
@@ -296,8 +302,8 @@ def simulate(
         meta["appearance"] = look.to_dict()
     if lens:
         meta["lens"] = drawn.to_dict()
-    if texture:
-        meta["texture"] = True
+    if texture:  # each surface's family is in the world's texture recipes
+        meta["texture"] = Textures.of(p.name, seed).to_dict()
     if mems is not None:
         meta["imu_grade"] = {"grade": grade, **mems.to_dict()}
     if p.world == "street":  # a car: its driving frame's x axis is forward
